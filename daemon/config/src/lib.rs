@@ -1,0 +1,21 @@
+//! vsc-config: the configuration files of vsc-hil, parsed strictly and then
+//! validated into the typed values the programs use.
+//!
+//! Two stages, as everywhere in the project:
+//! 1. [`raw`]: serde structs that mirror the TOML exactly, with
+//!    `deny_unknown_fields`, so a misspelt key is an error naming the key;
+//! 2. [`validate`]: checks every value against its accepted range and builds
+//!    the typed parameters of the controller ([`vsc_control::ControllerParams`]),
+//!    the plant ([`vsc_plant::PlantParams`]) and the simulation scenario.
+//!
+//! Every error names the key, the value and the accepted range
+//! ([`ConfigError`]). Every key is documented in `config/README.md` and in the
+//! example files of `config/`.
+
+pub mod raw;
+pub mod validate;
+
+pub use validate::{
+    Action, ConfigError, Event, ModelKind, Rig, Scenario, SimConfig, load_file, parse_str,
+    validate_rig,
+};

@@ -1,0 +1,228 @@
+//! The TOML file as written: one struct per table, unknown keys refused.
+//!
+//! Nothing here is checked beyond its TOML type; [`crate::validate`] does the
+//! range checks. Defaults are the paper's Table 1 and section 7 values, so a
+//! file only states what differs from the paper's rig.
+
+use serde::Deserialize;
+
+/// A whole configuration file: `[plant]`, `[control]` and optionally `[scenario]`.
+#[derive(Debug, Clone, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct RawFile {
+    /// Free-text name of the configuration (shown in reports).
+    #[serde(default)]
+    pub name: Option<String>,
+    /// The power stage (Table 1).
+    #[serde(default)]
+    pub plant: RawPlant,
+    /// The controllers.
+    #[serde(default)]
+    pub control: RawControl,
+    /// The simulated sequence, for `vsc sim`.
+    #[serde(default)]
+    pub scenario: Option<RawScenario>,
+}
+
+/// `[plant]`: the converter and the grid.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawPlant {
+    /// Nominal RMS grid voltage \[V\].
+    #[serde(default = "d_grid_rms_v")]
+    pub grid_rms_v: f64,
+    /// Nominal grid frequency \[Hz\].
+    #[serde(default = "d_grid_freq_hz")]
+    pub grid_freq_hz: f64,
+    /// Background harmonics of the grid voltage.
+    #[serde(default)]
+    pub grid_harmonics: Vec<RawHarmonic>,
+    /// Use the paper's Table 7 background harmonics (0.3 % 3rd, 1.6 % 5th, 0.1 % 7th, 0.3 % 9th).
+    #[serde(default)]
+    pub grid_table7: bool,
+    /// Line reactor Ls \[H\].
+    #[serde(default = "d_ls_h")]
+    pub ls_h: f64,
+    /// Line reactor winding resistance Rs \[ohm\].
+    #[serde(default = "d_rs_ohm")]
+    pub rs_ohm: f64,
+    /// DC-bus capacitance Co \[F\].
+    #[serde(default = "d_co_f")]
+    pub co_f: f64,
+    /// PWM switching (carrier) frequency \[Hz\].
+    #[serde(default = "d_f_sw_hz")]
+    pub f_sw_hz: f64,
+}
+
+impl Default for RawPlant {
+    fn default() -> Self {
+        Self {
+            grid_rms_v: d_grid_rms_v(),
+            grid_freq_hz: d_grid_freq_hz(),
+            grid_harmonics: Vec::new(),
+            grid_table7: false,
+            ls_h: d_ls_h(),
+            rs_ohm: d_rs_ohm(),
+            co_f: d_co_f(),
+            f_sw_hz: d_f_sw_hz(),
+        }
+    }
+}
+
+/// One background harmonic of the grid voltage.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawHarmonic {
+    /// Harmonic order (2..=50).
+    pub order: u32,
+    /// Amplitude in percent of the fundamental.
+    pub percent: f64,
+    /// Phase relative to the fundamental \[deg\].
+    #[serde(default)]
+    pub phase_deg: f64,
+}
+
+/// `[control]`: the DC-bus loop, the current loop and the rates.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawControl {
+    /// "conventional" or "improved".
+    #[serde(default = "d_scheme")]
+    pub scheme: String,
+    /// DC-bus reference Vo_ref \[V\].
+    #[serde(default = "d_vo_ref_v")]
+    pub vo_ref_v: f64,
+    /// Phase margin \[deg\] (gives beta or xi). Exclusive with `beta` and `xi`.
+    pub phase_margin_deg: Option<f64>,
+    /// beta of the extended SO (improved scheme only).
+    pub beta: Option<f64>,
+    /// Damping ratio xi (conventional scheme only).
+    pub xi: Option<f64>,
+    /// Natural frequency omega_n / 2 pi \[Hz\]. Exclusive with the targets.
+    pub natural_freq_hz: Option<f64>,
+    /// Target third harmonic of the line current \[%\] (eq. 19).
+    pub target_i3_percent: Option<f64>,
+    /// Target |G_vl(j 2 omega_s)|.
+    pub target_g2ws: Option<f64>,
+    /// Reactive power setpoint \[var\] (i_q,ref = 2 Q_ref / V1).
+    #[serde(default)]
+    pub q_ref_var: f64,
+    /// Limit of |i_p,ref| \[A\].
+    #[serde(default = "d_ip_limit_a")]
+    pub ip_limit_a: f64,
+    /// Sampling and current-loop rate \[Hz\].
+    #[serde(default = "d_f_sample_hz")]
+    pub f_sample_hz: f64,
+    /// DC-bus loop runs every Nth sample.
+    #[serde(default = "d_voltage_divider")]
+    pub voltage_divider: u32,
+    /// Current-loop bandwidth \[Hz\].
+    #[serde(default = "d_current_bandwidth_hz")]
+    pub current_bandwidth_hz: f64,
+    /// Extra resonators of the current loop: a subset of \[3, 5, 7\].
+    #[serde(default)]
+    pub harmonic_resonators: Vec<u32>,
+    /// Grid-voltage feedforward in the current loop.
+    #[serde(default = "d_true")]
+    pub feedforward: bool,
+}
+
+impl Default for RawControl {
+    fn default() -> Self {
+        Self {
+            scheme: d_scheme(),
+            vo_ref_v: d_vo_ref_v(),
+            phase_margin_deg: None,
+            beta: None,
+            xi: None,
+            natural_freq_hz: None,
+            target_i3_percent: None,
+            target_g2ws: None,
+            q_ref_var: 0.0,
+            ip_limit_a: d_ip_limit_a(),
+            f_sample_hz: d_f_sample_hz(),
+            voltage_divider: d_voltage_divider(),
+            current_bandwidth_hz: d_current_bandwidth_hz(),
+            harmonic_resonators: Vec::new(),
+            feedforward: true,
+        }
+    }
+}
+
+/// `[scenario]`: the simulated sequence.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawScenario {
+    /// "switched" or "averaged".
+    #[serde(default = "d_model")]
+    pub model: String,
+    /// Simulated time \[s\].
+    pub duration_s: f64,
+    /// Initial DC-bus voltage \[V\]; default the grid peak.
+    pub vo_init_v: Option<f64>,
+    /// Steady-state window \[start, end\] \[s\] for harmonics, mean i_p,ref and ripple.
+    pub analysis_window_s: [f64; 2],
+    /// Maximum integration substep of the plant \[s\].
+    pub max_substep_s: Option<f64>,
+    /// Timed events.
+    #[serde(default)]
+    pub events: Vec<RawEvent>,
+}
+
+/// One timed event of a scenario.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawEvent {
+    /// Time \[s\].
+    pub t_s: f64,
+    /// What happens: load_resistor (value = ohm), load_power (W), load_open,
+    /// grid_scale (fraction of nominal amplitude), grid_freq_hz (Hz),
+    /// q_ref_var (var), vo_ref_v (V).
+    pub action: String,
+    /// The action's value (unused by load_open).
+    #[serde(default)]
+    pub value: Option<f64>,
+}
+
+fn d_grid_rms_v() -> f64 {
+    230.0
+}
+fn d_grid_freq_hz() -> f64 {
+    50.0
+}
+fn d_ls_h() -> f64 {
+    8.2e-3
+}
+fn d_rs_ohm() -> f64 {
+    0.68
+}
+fn d_co_f() -> f64 {
+    1.1e-3
+}
+fn d_f_sw_hz() -> f64 {
+    10_000.0
+}
+fn d_scheme() -> String {
+    "improved".into()
+}
+fn d_vo_ref_v() -> f64 {
+    400.0
+}
+fn d_ip_limit_a() -> f64 {
+    12.0
+}
+fn d_f_sample_hz() -> f64 {
+    20_000.0
+}
+fn d_voltage_divider() -> u32 {
+    5
+}
+fn d_current_bandwidth_hz() -> f64 {
+    1000.0
+}
+fn d_true() -> bool {
+    true
+}
+fn d_model() -> String {
+    "switched".into()
+}

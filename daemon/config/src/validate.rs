@@ -1,0 +1,546 @@
+//! Range checks and conversion of a [`RawFile`] into typed parameters.
+//!
+//! Invariant: a [`SimConfig`] that exists is fully valid: the DC-bus design
+//! succeeded, the controller and the plant accepted their parameters, and the
+//! scenario's events are in time order inside its duration.
+
+use std::path::Path;
+
+use thiserror::Error;
+use vsc_control::controller::{ControlError, CurrentLoopParams, PllParams};
+use vsc_control::design::{self, Bandwidth, DcBusDesign, DcBusPlant, DesignSpec, Margin, Scheme};
+use vsc_control::{ControllerParams, DesignError};
+use vsc_plant::{Fidelity, GridParams, Harmonic, MAX_HARMONICS, PlantError, PlantParams};
+
+use crate::raw::{RawControl, RawEvent, RawFile, RawPlant, RawScenario};
+
+/// A configuration problem. Every variant says which key, which value, and
+/// what would have been accepted.
+#[derive(Debug, Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// The path given.
+        path: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// Not valid TOML, a wrong type, or an unknown key (the message names it).
+    #[error("{0}")]
+    Parse(String),
+    /// A value outside its accepted range.
+    #[error("{key} = {value} is out of range: accepted {range}")]
+    OutOfRange {
+        /// The key, with its table (e.g. `plant.co_f`).
+        key: String,
+        /// The value as written.
+        value: String,
+        /// What is accepted.
+        range: String,
+    },
+    /// A required key is absent.
+    #[error("{key} is missing: {hint}")]
+    Missing {
+        /// The key.
+        key: &'static str,
+        /// What to write instead.
+        hint: &'static str,
+    },
+    /// Keys that exclude each other were both given.
+    #[error("{keys}: give only one of them")]
+    Exclusive {
+        /// The conflicting keys.
+        keys: &'static str,
+    },
+    /// The DC-bus design rejected the values.
+    #[error(transparent)]
+    Design(#[from] DesignError),
+    /// The controller rejected its parameters.
+    #[error(transparent)]
+    Control(#[from] ControlError),
+    /// The plant rejected its parameters.
+    #[error(transparent)]
+    Plant(#[from] PlantError),
+}
+
+fn out_of_range(
+    key: impl Into<String>,
+    value: impl ToString,
+    range: impl Into<String>,
+) -> ConfigError {
+    ConfigError::OutOfRange {
+        key: key.into(),
+        value: value.to_string(),
+        range: range.into(),
+    }
+}
+
+/// Plant model fidelity of a simulation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ModelKind {
+    /// Carrier-compared 10 kHz PWM, integrated between switching events.
+    Switched,
+    /// Averaged bridge (duty as a continuous variable).
+    Averaged,
+}
+
+/// What a scenario event does.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Action {
+    /// Connect a resistive load \[ohm\].
+    LoadResistor(f64),
+    /// Connect a constant-power load \[W\].
+    LoadPower(f64),
+    /// Disconnect the load.
+    LoadOpen,
+    /// Scale the grid amplitude (1 = nominal; 0.7 = a 30 % sag).
+    GridScale(f64),
+    /// Step the grid frequency \[Hz\].
+    GridFreqHz(f64),
+    /// New reactive power setpoint \[var\].
+    QRefVar(f64),
+    /// New DC-bus reference \[V\].
+    VoRefV(f64),
+}
+
+impl Action {
+    /// True for the events that change the DC-bus load (the ones whose
+    /// deviation and settling a simulation report measures).
+    pub fn is_load_change(&self) -> bool {
+        matches!(
+            self,
+            Action::LoadResistor(_) | Action::LoadPower(_) | Action::LoadOpen
+        )
+    }
+}
+
+/// A timed scenario event.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Event {
+    /// Time \[s\].
+    pub t_s: f64,
+    /// What happens.
+    pub action: Action,
+}
+
+/// A validated simulation scenario.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Scenario {
+    /// Plant fidelity.
+    pub model: ModelKind,
+    /// Simulated time \[s\].
+    pub duration_s: f64,
+    /// Initial DC-bus voltage \[V\].
+    pub vo_init_v: f64,
+    /// Steady-state analysis window \[s\], a whole number of nominal grid cycles.
+    pub analysis_window_s: [f64; 2],
+    /// Events in time order.
+    pub events: Vec<Event>,
+}
+
+/// A whole validated configuration.
+#[derive(Clone, Debug)]
+pub struct SimConfig {
+    /// Name (from the file, or the file stem).
+    pub name: String,
+    /// What the design started from.
+    pub design_spec: DesignSpec,
+    /// The designed DC-bus controller.
+    pub design: DcBusDesign,
+    /// Controller parameters (include `design`).
+    pub controller: ControllerParams,
+    /// Plant parameters (fidelity from the scenario, switched if none).
+    pub plant: PlantParams,
+    /// The scenario, if the file has one.
+    pub scenario: Option<Scenario>,
+}
+
+/// Read and validate a configuration file.
+pub fn load_file(path: &Path) -> Result<SimConfig, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    parse_str(&text, &stem)
+}
+
+/// Parse and validate configuration text; `default_name` is used when the
+/// file has no `name` key.
+pub fn parse_str(text: &str, default_name: &str) -> Result<SimConfig, ConfigError> {
+    let raw: RawFile = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+    validate(raw, default_name)
+}
+
+fn finite(key: &str, v: f64) -> Result<f64, ConfigError> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(out_of_range(key, v, "a finite number"))
+    }
+}
+
+fn positive(key: &str, v: f64) -> Result<f64, ConfigError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(out_of_range(key, v, "> 0"))
+    }
+}
+
+fn within(key: &str, v: f64, lo: f64, hi: f64) -> Result<f64, ConfigError> {
+    if v.is_finite() && (lo..=hi).contains(&v) {
+        Ok(v)
+    } else {
+        Err(out_of_range(key, v, format!("{lo} ..= {hi}")))
+    }
+}
+
+/// The validated core of every configuration: the DC-bus design, the
+/// controller and the plant (`[plant]` and `[control]`). The daemon's
+/// configuration embeds the same two tables.
+#[derive(Clone, Debug)]
+pub struct Rig {
+    /// What the design started from.
+    pub design_spec: DesignSpec,
+    /// The designed DC-bus controller.
+    pub design: DcBusDesign,
+    /// Controller parameters (include `design`).
+    pub controller: ControllerParams,
+    /// Plant parameters (switched fidelity, default substep).
+    pub plant: PlantParams,
+}
+
+/// Validate `[plant]` and `[control]`.
+pub fn validate_rig(plant: &RawPlant, control: &RawControl) -> Result<Rig, ConfigError> {
+    let grid = grid_params(plant)?;
+    let v1_peak = grid.v_rms * core::f64::consts::SQRT_2;
+    let dc_plant = DcBusPlant {
+        v1_peak,
+        vo_ref: positive("control.vo_ref_v", control.vo_ref_v)?,
+        co: positive("plant.co_f", plant.co_f)?,
+        grid_freq_hz: grid.f_hz,
+    };
+    if dc_plant.vo_ref <= v1_peak {
+        return Err(out_of_range(
+            "control.vo_ref_v",
+            dc_plant.vo_ref,
+            format!("> the grid peak sqrt(2) * plant.grid_rms_v = {v1_peak:.2} V"),
+        ));
+    }
+    let design_spec = design_spec(control, dc_plant)?;
+    let design = design::design(&design_spec)?;
+    let controller = controller_params(control, plant, design, v1_peak)?;
+    // Construct once so every controller-side check runs at load time.
+    vsc_control::Controller::new(&controller)?;
+    let rs_ohm = finite("plant.rs_ohm", plant.rs_ohm)?;
+    if rs_ohm < 0.0 {
+        return Err(out_of_range("plant.rs_ohm", rs_ohm, ">= 0"));
+    }
+    let plant_params = PlantParams {
+        ls_h: positive("plant.ls_h", plant.ls_h)?,
+        rs_ohm,
+        co_f: dc_plant.co,
+        f_sw_hz: within("plant.f_sw_hz", plant.f_sw_hz, 1e3, 1e5)?,
+        grid,
+        fidelity: Fidelity::Switched,
+        max_substep_s: PlantParams::table1().max_substep_s,
+    };
+    plant_params.validate()?;
+    // The sampling happens at the carrier's peak and valley.
+    let f_sample = controller.f_sample_hz;
+    if (f_sample - 2.0 * plant_params.f_sw_hz).abs() > 1e-6 * f_sample {
+        return Err(out_of_range(
+            "control.f_sample_hz",
+            f_sample,
+            format!(
+                "2 * plant.f_sw_hz = {} Hz (sampling at the carrier's peak and valley)",
+                2.0 * plant_params.f_sw_hz
+            ),
+        ));
+    }
+    Ok(Rig {
+        design_spec,
+        design,
+        controller,
+        plant: plant_params,
+    })
+}
+
+/// Validate a parsed file.
+pub fn validate(raw: RawFile, default_name: &str) -> Result<SimConfig, ConfigError> {
+    let name = raw.name.clone().unwrap_or_else(|| default_name.to_string());
+    let Rig {
+        design_spec,
+        design,
+        controller,
+        mut plant,
+    } = validate_rig(&raw.plant, &raw.control)?;
+    let scenario = raw
+        .scenario
+        .as_ref()
+        .map(|s| scenario(s, design.plant.v1_peak, plant.grid.f_hz))
+        .transpose()?;
+    if let Some(sc) = &scenario {
+        plant.fidelity = match sc.model {
+            ModelKind::Switched => Fidelity::Switched,
+            ModelKind::Averaged => Fidelity::Averaged,
+        };
+    }
+    if let Some(h) = raw.scenario.as_ref().and_then(|s| s.max_substep_s) {
+        plant.max_substep_s = within(
+            "scenario.max_substep_s",
+            h,
+            1e-8,
+            1.0 / controller.f_sample_hz,
+        )?;
+        plant.validate()?;
+    }
+    Ok(SimConfig {
+        name,
+        design_spec,
+        design,
+        controller,
+        plant,
+        scenario,
+    })
+}
+
+fn grid_params(p: &RawPlant) -> Result<GridParams, ConfigError> {
+    let mut g = if p.grid_table7 {
+        if !p.grid_harmonics.is_empty() {
+            return Err(ConfigError::Exclusive {
+                keys: "plant.grid_table7, plant.grid_harmonics",
+            });
+        }
+        GridParams::table7()
+    } else {
+        GridParams::table1()
+    };
+    // The nominal values of the file win over Table 7's 229.1 V only when the
+    // user wrote them; raw defaults are the paper's 230 V / 50 Hz.
+    if !p.grid_table7 {
+        g.v_rms = positive("plant.grid_rms_v", p.grid_rms_v)?;
+    }
+    g.f_hz = within("plant.grid_freq_hz", p.grid_freq_hz, 40.0, 70.0)?;
+    for (i, h) in p.grid_harmonics.iter().enumerate() {
+        if !(2..=50).contains(&h.order) {
+            return Err(out_of_range(
+                format!("plant.grid_harmonics[{i}].order"),
+                h.order,
+                "2 ..= 50",
+            ));
+        }
+        let pct = within(
+            &format!("plant.grid_harmonics[{i}].percent"),
+            h.percent,
+            0.0,
+            20.0,
+        )?;
+        let ph = finite(&format!("plant.grid_harmonics[{i}].phase_deg"), h.phase_deg)?;
+        g.harmonics
+            .push(Harmonic {
+                order: h.order,
+                percent: pct,
+                phase_rad: ph.to_radians(),
+            })
+            .map_err(|_| {
+                out_of_range(
+                    "plant.grid_harmonics",
+                    p.grid_harmonics.len(),
+                    format!("at most {MAX_HARMONICS} entries"),
+                )
+            })?;
+    }
+    Ok(g)
+}
+
+fn design_spec(c: &RawControl, plant: DcBusPlant) -> Result<DesignSpec, ConfigError> {
+    let scheme = match c.scheme.as_str() {
+        "conventional" => Scheme::Conventional,
+        "improved" => Scheme::Improved,
+        other => {
+            return Err(out_of_range(
+                "control.scheme",
+                format!("\"{other}\""),
+                "\"conventional\" or \"improved\"",
+            ));
+        }
+    };
+    let margin = match (c.phase_margin_deg, c.beta, c.xi) {
+        (Some(pm), None, None) => Margin::PhaseMarginDeg(pm),
+        (None, Some(b), None) => Margin::Beta(b),
+        (None, None, Some(x)) => Margin::Xi(x),
+        (None, None, None) => Margin::PhaseMarginDeg(45.0),
+        _ => {
+            return Err(ConfigError::Exclusive {
+                keys: "control.phase_margin_deg, control.beta, control.xi",
+            });
+        }
+    };
+    let bandwidth = match (c.natural_freq_hz, c.target_i3_percent, c.target_g2ws) {
+        (Some(f), None, None) => Bandwidth::NaturalFreqHz(f),
+        (None, Some(i3), None) => Bandwidth::TargetI3Percent(i3),
+        (None, None, Some(g)) => Bandwidth::TargetG2ws(g),
+        (None, None, None) => {
+            return Err(ConfigError::Missing {
+                key: "control.natural_freq_hz",
+                hint: "give one of control.natural_freq_hz, control.target_i3_percent, control.target_g2ws",
+            });
+        }
+        _ => {
+            return Err(ConfigError::Exclusive {
+                keys: "control.natural_freq_hz, control.target_i3_percent, control.target_g2ws",
+            });
+        }
+    };
+    Ok(DesignSpec {
+        scheme,
+        margin,
+        bandwidth,
+        plant,
+    })
+}
+
+fn controller_params(
+    c: &RawControl,
+    p: &RawPlant,
+    design: DcBusDesign,
+    v1_peak: f64,
+) -> Result<ControllerParams, ConfigError> {
+    let mut harmonics = [false; 3];
+    for (i, &h) in c.harmonic_resonators.iter().enumerate() {
+        match h {
+            3 => harmonics[0] = true,
+            5 => harmonics[1] = true,
+            7 => harmonics[2] = true,
+            _ => {
+                return Err(out_of_range(
+                    format!("control.harmonic_resonators[{i}]"),
+                    h,
+                    "3, 5 or 7",
+                ));
+            }
+        }
+    }
+    let f_sample = within("control.f_sample_hz", c.f_sample_hz, 1e3, 2e5)?;
+    if c.voltage_divider == 0 || c.voltage_divider > 1000 {
+        return Err(out_of_range(
+            "control.voltage_divider",
+            c.voltage_divider,
+            "1 ..= 1000",
+        ));
+    }
+    Ok(ControllerParams {
+        f_sample_hz: f_sample,
+        voltage_divider: c.voltage_divider,
+        dc_bus: design,
+        vo_ref_v: design.plant.vo_ref,
+        q_ref_var: within("control.q_ref_var", c.q_ref_var, -1e5, 1e5)?,
+        ip_limit_a: within("control.ip_limit_a", c.ip_limit_a, 0.1, 1e3)?,
+        current: CurrentLoopParams {
+            ls_h: positive("plant.ls_h", p.ls_h)?,
+            rs_ohm: finite("plant.rs_ohm", p.rs_ohm)?,
+            bandwidth_hz: within(
+                "control.current_bandwidth_hz",
+                c.current_bandwidth_hz,
+                10.0,
+                f_sample / 10.0,
+            )?,
+            grid_freq_hz: design.plant.grid_freq_hz,
+            harmonics,
+            feedforward: c.feedforward,
+        },
+        pll: PllParams {
+            grid_freq_hz: design.plant.grid_freq_hz,
+            v1_nominal: v1_peak,
+        },
+    })
+}
+
+fn scenario(s: &RawScenario, v1_peak: f64, grid_freq: f64) -> Result<Scenario, ConfigError> {
+    let model = match s.model.as_str() {
+        "switched" => ModelKind::Switched,
+        "averaged" => ModelKind::Averaged,
+        other => {
+            return Err(out_of_range(
+                "scenario.model",
+                format!("\"{other}\""),
+                "\"switched\" or \"averaged\"",
+            ));
+        }
+    };
+    let duration = within("scenario.duration_s", s.duration_s, 1e-3, 3600.0)?;
+    let vo_init = match s.vo_init_v {
+        Some(v) => within("scenario.vo_init_v", v, 0.0, 1000.0)?,
+        None => v1_peak,
+    };
+    let [a, b] = s.analysis_window_s;
+    let cycle = 1.0 / grid_freq;
+    if !(a.is_finite() && b.is_finite() && a >= 0.0 && b <= duration && b - a >= cycle - 1e-9) {
+        return Err(out_of_range(
+            "scenario.analysis_window_s",
+            format!("[{a}, {b}]"),
+            format!(
+                "0 <= start, end <= scenario.duration_s = {duration}, at least one grid cycle ({cycle} s) long"
+            ),
+        ));
+    }
+    // Whole cycles: shorten from the start.
+    let cycles = ((b - a) / cycle + 1e-9).floor();
+    let window = [b - cycles * cycle, b];
+    let mut events = Vec::with_capacity(s.events.len());
+    let mut last = 0.0;
+    for (i, e) in s.events.iter().enumerate() {
+        let t = within(&format!("scenario.events[{i}].t_s"), e.t_s, 0.0, duration)?;
+        if t < last {
+            return Err(out_of_range(
+                format!("scenario.events[{i}].t_s"),
+                t,
+                format!(">= the previous event's time {last} (events in time order)"),
+            ));
+        }
+        last = t;
+        events.push(Event {
+            t_s: t,
+            action: action(i, e)?,
+        });
+    }
+    Ok(Scenario {
+        model,
+        duration_s: duration,
+        vo_init_v: vo_init,
+        analysis_window_s: window,
+        events,
+    })
+}
+
+fn action(i: usize, e: &RawEvent) -> Result<Action, ConfigError> {
+    let key = format!("scenario.events[{i}].value");
+    let need = |lo: f64, hi: f64| -> Result<f64, ConfigError> {
+        match e.value {
+            Some(v) => within(&key, v, lo, hi),
+            None => Err(out_of_range(&key, "(missing)", format!("{lo} ..= {hi}"))),
+        }
+    };
+    Ok(match e.action.as_str() {
+        "load_resistor" => Action::LoadResistor(need(1.0, 1e7)?),
+        "load_power" => Action::LoadPower(need(-1e5, 1e5)?),
+        "load_open" => Action::LoadOpen,
+        "grid_scale" => Action::GridScale(need(0.0, 2.0)?),
+        "grid_freq_hz" => Action::GridFreqHz(need(40.0, 70.0)?),
+        "q_ref_var" => Action::QRefVar(need(-1e5, 1e5)?),
+        "vo_ref_v" => Action::VoRefV(need(0.0, 1000.0)?),
+        other => {
+            return Err(out_of_range(
+                format!("scenario.events[{i}].action"),
+                format!("\"{other}\""),
+                "load_resistor, load_power, load_open, grid_scale, grid_freq_hz, q_ref_var, vo_ref_v",
+            ));
+        }
+    })
+}

@@ -1,0 +1,707 @@
+//! The whole control cascade at its rates: PLL and current loop every tick
+//! (20 kHz), DC-bus voltage loop every `voltage_divider`-th tick (4 kHz).
+//!
+//! Order inside [`Controller::step`] (one base-rate tick k):
+//! 1. sample check: a non-finite `v_s`, `i_s` or `v_o` makes the tick a fault:
+//!    `Duty { m: 0, enable: false }` for this period, no loop state is
+//!    touched (the PLL coasts), the fault is counted ([`Controller::bad_samples`]);
+//! 2. PLL update with `v_s`;
+//! 3. if `k % voltage_divider == 0`: pending set-points and design applied,
+//!    DC-bus loop on `e_v = Vo_ref - v_o` -> `i_p,ref`;
+//!    `i_q,ref = 2 Q_ref / V1` (V1 from the PLL, floored at 0.1 V1_nom,
+//!    `|i_q,ref| <= ip_limit`); the resonators moved to the PLL frequency if
+//!    locked, else to nominal;
+//! 4. `i_s,ref = i_p,ref cos(theta) - i_q,ref sin(theta)` (paper eq. 2b):
+//!    with `v_s = V1 cos(theta)`, `Q_ref > 0` makes the current lead the
+//!    voltage, i.e. the converter delivers reactive power to the grid
+//!    (capacitive), `Q = V1 i_q / 2`;
+//! 5. PR current loop -> `u` -> `m = clamp(u / v_o, -1, 1)`.
+//!
+//! The duty returned is meant for the next sampling period (the power stage
+//! applies it during period k+1); the current-loop design assumes exactly
+//! that delay.
+//!
+//! Disabled (`set_enabled(false)`, the initial state): the PLL runs, both
+//! loops are held reset, the output is `Duty { m: 0, enable: false }`. The
+//! loops run whether or not the PLL is locked: enabling only once
+//! `internals().locked` is the supervisor's job.
+//!
+//! Real-time: `step` allocates nothing, takes no lock, does no I/O and has no
+//! panicking path (no unwrap, no indexing).
+
+use thiserror::Error;
+
+use crate::current::CurrentLoop;
+use crate::dc_bus::{self, DcBus};
+use crate::design::DcBusDesign;
+use crate::pll::Pll;
+use crate::{Duty, Samples};
+
+/// Parameters of the grid-current loop.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CurrentLoopParams {
+    /// Line reactor inductance Ls \[H\] (> 0).
+    pub ls_h: f64,
+    /// Line reactor resistance Rs \[ohm\] (>= 0).
+    pub rs_ohm: f64,
+    /// Closed-loop -3 dB bandwidth \[Hz\] (see [`crate::current`]).
+    pub bandwidth_hz: f64,
+    /// Grid frequency the resonators are designed for \[Hz\].
+    pub grid_freq_hz: f64,
+    /// Harmonic resonators: 3rd, 5th, 7th.
+    pub harmonics: [bool; 3],
+    /// Grid-voltage feedforward.
+    pub feedforward: bool,
+}
+
+/// Parameters of the PLL.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PllParams {
+    /// Nominal grid frequency \[Hz\].
+    pub grid_freq_hz: f64,
+    /// Nominal peak fundamental grid voltage \[V\].
+    pub v1_nominal: f64,
+}
+
+/// Everything the controller needs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ControllerParams {
+    /// Base rate \[Hz\] (20 000): current loop and PLL.
+    pub f_sample_hz: f64,
+    /// The DC-bus loop runs every `voltage_divider`-th tick (5: 4 kHz).
+    pub voltage_divider: u32,
+    /// DC-bus controller design.
+    pub dc_bus: DcBusDesign,
+    /// Initial DC-bus voltage reference \[V\].
+    pub vo_ref_v: f64,
+    /// Initial reactive power reference \[var\] (> 0: delivered to the grid).
+    pub q_ref_var: f64,
+    /// Clamp of `|i_p,ref|` (and of `|i_q,ref|`) \[A\].
+    pub ip_limit_a: f64,
+    /// Current loop.
+    pub current: CurrentLoopParams,
+    /// PLL.
+    pub pll: PllParams,
+}
+
+/// A snapshot of the controller's signals after the last tick.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Internals {
+    /// Index of the last tick processed (0 for the first).
+    pub tick: u64,
+    /// Active current reference \[A\].
+    pub ip_ref: f64,
+    /// Reactive current reference \[A\].
+    pub iq_ref: f64,
+    /// Instantaneous line-current reference \[A\].
+    pub is_ref: f64,
+    /// PLL phase \[rad\].
+    pub theta: f64,
+    /// PLL frequency \[rad/s\].
+    pub omega: f64,
+    /// PLL fundamental amplitude \[V\].
+    pub v1: f64,
+    /// PLL lock flag.
+    pub locked: bool,
+    /// Commanded bridge voltage before saturation \[V\].
+    pub u: f64,
+    /// Modulation index sent.
+    pub m: f64,
+    /// Loops enabled.
+    pub enabled: bool,
+    /// DC-bus voltage reference in use \[V\].
+    pub vo_ref: f64,
+    /// Reactive power reference in use \[var\].
+    pub q_ref: f64,
+}
+
+/// Why controller parameters were rejected.
+#[derive(Clone, Debug, PartialEq, Error)]
+pub enum ControlError {
+    /// A parameter is outside its accepted range.
+    #[error("{name} = {value} is out of range: accepted {range}")]
+    OutOfRange {
+        /// Parameter name (as in the controller's parameters).
+        name: &'static str,
+        /// The value given.
+        value: f64,
+        /// Human-readable accepted range.
+        range: &'static str,
+    },
+}
+
+/// The control cascade.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Controller {
+    params: ControllerParams,
+    pll: Pll,
+    dc: DcBus,
+    cur: CurrentLoop,
+    tick: u64,
+    enabled: bool,
+    vo_ref: f64,
+    q_ref: f64,
+    pending_vo_ref: f64,
+    pending_q_ref: f64,
+    pending_design: Option<DcBusDesign>,
+    ip_ref: f64,
+    iq_ref: f64,
+    is_ref: f64,
+    m: f64,
+    bad_samples: u64,
+    last: Internals,
+}
+
+fn out_of_range(name: &'static str, value: f64, range: &'static str) -> ControlError {
+    ControlError::OutOfRange { name, value, range }
+}
+
+impl Controller {
+    /// Validates every field and builds a disabled controller (PLL in cold
+    /// start, loops at rest).
+    pub fn new(p: &ControllerParams) -> Result<Controller, ControlError> {
+        if !(p.f_sample_hz.is_finite() && (1e3..=1e6).contains(&p.f_sample_hz)) {
+            return Err(out_of_range("f_sample_hz", p.f_sample_hz, "1e3 ..= 1e6"));
+        }
+        if !(1..=1000).contains(&p.voltage_divider) {
+            return Err(out_of_range(
+                "voltage_divider",
+                f64::from(p.voltage_divider),
+                "1 ..= 1000",
+            ));
+        }
+        if !(p.vo_ref_v.is_finite() && p.vo_ref_v > 0.0) {
+            return Err(out_of_range("vo_ref_v", p.vo_ref_v, "> 0, finite"));
+        }
+        if !p.q_ref_var.is_finite() {
+            return Err(out_of_range("q_ref_var", p.q_ref_var, "finite"));
+        }
+        if !(p.ip_limit_a.is_finite() && p.ip_limit_a > 0.0) {
+            return Err(out_of_range("ip_limit_a", p.ip_limit_a, "> 0, finite"));
+        }
+        let ts = 1.0 / p.f_sample_hz;
+        let ts_v = ts * f64::from(p.voltage_divider);
+        let dc = DcBus::new(&p.dc_bus, ts_v, p.ip_limit_a)?;
+        let cur = CurrentLoop::new(&p.current, ts)?;
+        let pll = Pll::new(&p.pll, ts)?;
+        Ok(Controller {
+            params: *p,
+            pll,
+            dc,
+            cur,
+            tick: 0,
+            enabled: false,
+            vo_ref: p.vo_ref_v,
+            q_ref: p.q_ref_var,
+            pending_vo_ref: p.vo_ref_v,
+            pending_q_ref: p.q_ref_var,
+            pending_design: None,
+            ip_ref: 0.0,
+            iq_ref: 0.0,
+            is_ref: 0.0,
+            m: 0.0,
+            bad_samples: 0,
+            last: Internals {
+                vo_ref: p.vo_ref_v,
+                q_ref: p.q_ref_var,
+                ..Internals::default()
+            },
+        })
+    }
+
+    /// One base-rate tick: samples in, duty for the next period out.
+    pub fn step(&mut self, s: &Samples) -> Duty {
+        let k = self.tick;
+        self.tick = self.tick.wrapping_add(1);
+        let divider = u64::from(self.params.voltage_divider.max(1));
+        let voltage_tick = k.is_multiple_of(divider);
+
+        let sample_ok = s.v_s.is_finite() && s.i_s.is_finite() && s.v_o.is_finite();
+        self.pll.step(s.v_s);
+
+        if voltage_tick {
+            self.apply_pending();
+            self.cur.set_grid_omega(if self.pll.locked() {
+                self.pll.omega()
+            } else {
+                self.pll.omega_nominal()
+            });
+        }
+
+        let duty = if !sample_ok {
+            self.bad_samples = self.bad_samples.saturating_add(1);
+            self.m = 0.0;
+            Duty {
+                m: 0.0,
+                enable: false,
+            }
+        } else if !self.enabled {
+            self.hold_reset();
+            Duty {
+                m: 0.0,
+                enable: false,
+            }
+        } else {
+            if voltage_tick {
+                self.ip_ref = self.dc.step(self.vo_ref - s.v_o);
+                self.iq_ref = dc_bus::iq_ref(
+                    self.q_ref,
+                    self.pll.v1(),
+                    0.1 * self.pll.v1_nominal(),
+                    self.params.ip_limit_a,
+                );
+            }
+            let (sn, cs) = self.pll.sin_cos();
+            self.is_ref = self.ip_ref * cs - self.iq_ref * sn;
+            self.m = self.cur.step(self.is_ref, s.i_s, s.v_s, s.v_o);
+            Duty {
+                m: self.m,
+                enable: true,
+            }
+        };
+
+        self.last = Internals {
+            tick: k,
+            ip_ref: self.ip_ref,
+            iq_ref: self.iq_ref,
+            is_ref: self.is_ref,
+            theta: self.pll.theta(),
+            omega: self.pll.omega(),
+            v1: self.pll.v1(),
+            locked: self.pll.locked(),
+            u: if sample_ok && self.enabled {
+                self.cur.u()
+            } else {
+                0.0
+            },
+            m: duty.m,
+            enabled: self.enabled,
+            vo_ref: self.vo_ref,
+            q_ref: self.q_ref,
+        };
+        duty
+    }
+
+    fn apply_pending(&mut self) {
+        self.vo_ref = self.pending_vo_ref;
+        self.q_ref = self.pending_q_ref;
+        if let Some(d) = self.pending_design.take() {
+            // Validated when it was set; a failure here leaves the old design.
+            if self.dc.set_design(&d).is_ok() {
+                self.params.dc_bus = d;
+            }
+        }
+    }
+
+    fn hold_reset(&mut self) {
+        self.dc.reset();
+        self.cur.reset();
+        self.ip_ref = 0.0;
+        self.iq_ref = 0.0;
+        self.is_ref = 0.0;
+        self.m = 0.0;
+    }
+
+    /// Integrators and filters of both loops cleared; the PLL is kept.
+    pub fn reset(&mut self) {
+        self.hold_reset();
+    }
+
+    /// Enables or disables the loops. Disabled: the PLL runs, the loops are
+    /// held reset, `Duty { m: 0, enable: false }`. Enabling starts the loops
+    /// from rest.
+    pub fn set_enabled(&mut self, on: bool) {
+        if on && !self.enabled {
+            self.hold_reset();
+        }
+        self.enabled = on;
+    }
+
+    /// New DC-bus voltage reference \[V\], applied at the next voltage-loop
+    /// tick. Non-finite or non-positive values are ignored (the supervisor
+    /// validates commands).
+    pub fn set_vo_ref(&mut self, v: f64) {
+        if v.is_finite() && v > 0.0 {
+            self.pending_vo_ref = v;
+        }
+    }
+
+    /// New reactive power reference \[var\], applied at the next voltage-loop
+    /// tick. Non-finite values are ignored.
+    pub fn set_q_ref(&mut self, q: f64) {
+        if q.is_finite() {
+            self.pending_q_ref = q;
+        }
+    }
+
+    /// New DC-bus design, applied bumplessly at the next voltage-loop tick
+    /// (see [`DcBus::set_design`]). An invalid design is ignored.
+    pub fn set_dc_bus_design(&mut self, d: &DcBusDesign) {
+        if dc_bus::validate_design(d).is_ok() {
+            self.pending_design = Some(*d);
+        }
+    }
+
+    /// The signals after the last tick.
+    pub fn internals(&self) -> Internals {
+        self.last
+    }
+
+    /// The parameters (with the DC-bus design currently applied).
+    pub fn params(&self) -> &ControllerParams {
+        &self.params
+    }
+
+    /// Ticks whose samples were not finite (each gave `m = 0`, PWM off).
+    pub fn bad_samples(&self) -> u64 {
+        self.bad_samples
+    }
+
+    /// The PLL (for inspection).
+    pub fn pll(&self) -> &Pll {
+        &self.pll
+    }
+
+    /// The current loop (for inspection).
+    pub fn current_loop(&self) -> &CurrentLoop {
+        &self.cur
+    }
+
+    /// The DC-bus loop (for inspection).
+    pub fn dc_bus(&self) -> &DcBus {
+        &self.dc
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::TAU;
+    use crate::design::{DcBusPlant, Scheme};
+
+    const FS: f64 = 20_000.0;
+    const TS: f64 = 1.0 / FS;
+    const V1: f64 = 325.27;
+    const VO: f64 = 400.0;
+    const CO: f64 = 1.1e-3;
+    const LS: f64 = 8.2e-3;
+    const RS: f64 = 0.68;
+    const R_LOAD: f64 = 166.67;
+
+    fn plant() -> DcBusPlant {
+        DcBusPlant {
+            v1_peak: V1,
+            vo_ref: VO,
+            co: CO,
+            grid_freq_hz: 50.0,
+        }
+    }
+
+    /// Design example 2 (improved, beta = 5.8284, w_n = 2 pi 12.93), eqs. 22/27.
+    fn ex2() -> DcBusDesign {
+        let (beta, wn) = (5.8284f64, TAU * 12.93);
+        let tf = 1.0 / (beta.sqrt() * wn);
+        DcBusDesign {
+            scheme: Scheme::Improved,
+            plant: plant(),
+            phase_margin_deg: 45.0,
+            beta,
+            xi: f64::NAN,
+            omega_n: wn,
+            kp: 1.0 / (beta.sqrt() * tf) * 2.0 * VO * CO / V1,
+            ti: beta * tf,
+            tf,
+        }
+    }
+
+    /// Design example 1 (conventional, xi = 0.42045, w_n = 2 pi 4.75), eqs. 12-13.
+    fn ex1() -> DcBusDesign {
+        let (xi, wn) = (0.42045, TAU * 4.75);
+        DcBusDesign {
+            scheme: Scheme::Conventional,
+            plant: plant(),
+            phase_margin_deg: 45.0,
+            beta: f64::NAN,
+            xi,
+            omega_n: wn,
+            kp: 2.0 * xi * wn * 2.0 * VO * CO / V1,
+            ti: 2.0 * xi / wn,
+            tf: 0.0,
+        }
+    }
+
+    fn params(q_ref: f64) -> ControllerParams {
+        ControllerParams {
+            f_sample_hz: FS,
+            voltage_divider: 5,
+            dc_bus: ex2(),
+            vo_ref_v: VO,
+            q_ref_var: q_ref,
+            ip_limit_a: 15.0,
+            current: CurrentLoopParams {
+                ls_h: LS,
+                rs_ohm: RS,
+                bandwidth_hz: 1000.0,
+                grid_freq_hz: 50.0,
+                harmonics: [false; 3],
+                feedforward: true,
+            },
+            pll: PllParams {
+                grid_freq_hz: 50.0,
+                v1_nominal: V1,
+            },
+        }
+    }
+
+    /// Averaged converter: `Ls di/dt = v_s - Rs i - m v_o`,
+    /// `Co dv_o/dt = m i - v_o / R`, RK4 with 4 sub-steps per period, m held
+    /// over the period. The grid phase starts at `phase0`.
+    struct Rig {
+        i: f64,
+        vo: f64,
+        t: f64,
+        phase0: f64,
+        r_load: f64,
+    }
+
+    impl Rig {
+        fn vs(&self, t: f64) -> f64 {
+            V1 * (TAU * 50.0 * t + self.phase0).cos()
+        }
+        fn deriv(&self, t: f64, i: f64, vo: f64, m: f64) -> (f64, f64) {
+            (
+                (self.vs(t) - RS * i - m * vo) / LS,
+                (m * i - vo / self.r_load) / CO,
+            )
+        }
+        fn advance(&mut self, m: f64) {
+            let h = TS / 4.0;
+            for _ in 0..4 {
+                let (t, i, v) = (self.t, self.i, self.vo);
+                let k1 = self.deriv(t, i, v, m);
+                let k2 = self.deriv(t + h / 2.0, i + h / 2.0 * k1.0, v + h / 2.0 * k1.1, m);
+                let k3 = self.deriv(t + h / 2.0, i + h / 2.0 * k2.0, v + h / 2.0 * k2.1, m);
+                let k4 = self.deriv(t + h, i + h * k3.0, v + h * k3.1, m);
+                self.i += h / 6.0 * (k1.0 + 2.0 * k2.0 + 2.0 * k3.0 + k4.0);
+                self.vo += h / 6.0 * (k1.1 + 2.0 * k2.1 + 2.0 * k3.1 + k4.1);
+                self.t += h;
+            }
+        }
+        fn samples(&self) -> Samples {
+            Samples {
+                v_s: self.vs(self.t),
+                i_s: self.i,
+                v_o: self.vo,
+            }
+        }
+    }
+
+    /// Steady-state figures over the last `window` seconds of a run.
+    struct Measured {
+        vo_mean: f64,
+        /// Fundamental of i_s projected on cos / -sin of the grid phase \[A\].
+        ip: f64,
+        iq: f64,
+    }
+
+    /// PLL warm-up with the loops disabled (plant frozen at v_o = 400 V,
+    /// i = 0), then `run_s` seconds enabled with the load.
+    fn run(ctl: &mut Controller, run_s: f64, window_s: f64, phase0: f64) -> Measured {
+        let mut rig = Rig {
+            i: 0.0,
+            vo: VO,
+            t: 0.0,
+            phase0,
+            r_load: R_LOAD,
+        };
+        for _ in 0..2000 {
+            let d = ctl.step(&rig.samples());
+            assert_eq!(
+                d,
+                Duty {
+                    m: 0.0,
+                    enable: false
+                }
+            );
+            rig.t += TS;
+        }
+        assert!(ctl.internals().locked, "PLL locked within 100 ms");
+        ctl.set_enabled(true);
+        let n = (run_s * FS) as usize;
+        let n_win = (window_s * FS) as usize;
+        let mut m_prev = 0.0;
+        let (mut vo_sum, mut sc, mut ss) = (0.0, 0.0, 0.0);
+        for k in 0..n {
+            let s = rig.samples();
+            let d = ctl.step(&s);
+            assert!(d.enable && d.m.abs() <= 1.0);
+            if k >= n - n_win {
+                let th = TAU * 50.0 * rig.t + phase0;
+                vo_sum += s.v_o;
+                sc += s.i_s * th.cos();
+                ss += s.i_s * th.sin();
+            }
+            // The duty of period k is applied during period k+1.
+            rig.advance(m_prev);
+            m_prev = d.m;
+        }
+        Measured {
+            vo_mean: vo_sum / n_win as f64,
+            ip: 2.0 * sc / n_win as f64,
+            iq: -2.0 * ss / n_win as f64,
+        }
+    }
+
+    #[test]
+    fn cascade_regulates_bus_at_unity_power_factor() {
+        let mut ctl = Controller::new(&params(0.0)).unwrap();
+        let m = run(&mut ctl, 1.5, 0.2, 1.1);
+        let phase = m.iq.atan2(m.ip).to_degrees();
+        let p = V1 * m.ip / 2.0;
+        eprintln!(
+            "v_o mean {:.2} V, i_p {:.3} A, i_q {:.4} A, phase {phase:.3} deg, P {p:.0} W",
+            m.vo_mean, m.ip, m.iq
+        );
+        assert!(
+            (m.vo_mean - VO).abs() < 0.005 * VO,
+            "v_o mean {}",
+            m.vo_mean
+        );
+        assert!(phase.abs() < 2.0, "phase {phase} deg");
+        // Power balance: the load's 960 W plus the copper loss.
+        let p_load = VO * VO / R_LOAD;
+        let p_cu = RS * m.ip * m.ip / 2.0;
+        assert!((p - p_load - p_cu).abs() < 0.02 * p_load, "P = {p} W");
+        let st = ctl.internals();
+        assert!(st.locked && st.enabled);
+        assert_eq!(st.tick, 2000 + 30_000 - 1);
+    }
+
+    #[test]
+    fn cascade_delivers_reactive_power() {
+        let mut ctl = Controller::new(&params(1000.0)).unwrap();
+        let m = run(&mut ctl, 1.5, 0.2, -2.0);
+        let q = V1 * m.iq / 2.0;
+        eprintln!(
+            "Q = {q:.1} var (i_q {:.3} A, i_p {:.3} A, v_o {:.2} V)",
+            m.iq, m.ip, m.vo_mean
+        );
+        assert!((q - 1000.0).abs() < 50.0, "Q = {q} var");
+        assert!((m.vo_mean - VO).abs() < 0.005 * VO);
+    }
+
+    #[test]
+    fn setpoints_apply_at_voltage_tick_and_design_switch_is_bumpless() {
+        let mut ctl = Controller::new(&params(0.0)).unwrap();
+        let _ = run(&mut ctl, 0.8, 0.1, 0.0);
+        // The rig is gone; drive the controller with a steady sample and look
+        // at the set-point timing only.
+        let s = Samples {
+            v_s: 0.0,
+            i_s: 0.0,
+            v_o: VO,
+        };
+        while ctl.internals().tick % 5 != 3 {
+            ctl.step(&s);
+        }
+        ctl.set_q_ref(500.0);
+        ctl.set_vo_ref(380.0);
+        ctl.step(&s); // tick % 5 == 4: not yet
+        assert_eq!(ctl.internals().q_ref, 0.0);
+        assert_eq!(ctl.internals().vo_ref, VO);
+        ctl.step(&s); // tick % 5 == 0: applied
+        assert_eq!(ctl.internals().q_ref, 500.0);
+        assert_eq!(ctl.internals().vo_ref, 380.0);
+        ctl.set_vo_ref(f64::NAN);
+        ctl.set_q_ref(f64::INFINITY);
+        for _ in 0..5 {
+            ctl.step(&s);
+        }
+        assert_eq!(ctl.internals().vo_ref, 380.0);
+        assert_eq!(ctl.internals().q_ref, 500.0);
+
+        // Bumpless: switch ex2 -> ex1 with a steady error; i_p,ref moves by
+        // at most one sample of integration.
+        let s = Samples {
+            v_s: 0.0,
+            i_s: 0.0,
+            v_o: 379.0,
+        };
+        for _ in 0..500 {
+            ctl.step(&s);
+        }
+        let before = ctl.internals().ip_ref;
+        ctl.set_dc_bus_design(&ex1());
+        for _ in 0..5 {
+            ctl.step(&s);
+        }
+        let after = ctl.internals().ip_ref;
+        assert_eq!(ctl.params().dc_bus.scheme, Scheme::Conventional);
+        assert!((after - before).abs() < 0.05, "{before} -> {after}");
+    }
+
+    #[test]
+    fn disable_reset_and_bad_samples() {
+        let mut ctl = Controller::new(&params(0.0)).unwrap();
+        let s = Samples {
+            v_s: 100.0,
+            i_s: 1.0,
+            v_o: 390.0,
+        };
+        ctl.set_enabled(true);
+        for _ in 0..100 {
+            assert!(ctl.step(&s).enable);
+        }
+        assert!(ctl.internals().ip_ref > 0.0);
+        let bad = Samples { v_o: f64::NAN, ..s };
+        assert_eq!(
+            ctl.step(&bad),
+            Duty {
+                m: 0.0,
+                enable: false
+            }
+        );
+        assert_eq!(ctl.bad_samples(), 1);
+        let st = ctl.internals();
+        assert!(st.ip_ref.is_finite() && st.theta.is_finite() && st.u == 0.0);
+        let d = ctl.step(&s);
+        assert!(d.enable && d.m.is_finite());
+        ctl.set_enabled(false);
+        assert_eq!(
+            ctl.step(&s),
+            Duty {
+                m: 0.0,
+                enable: false
+            }
+        );
+        assert_eq!(ctl.internals().ip_ref, 0.0);
+        assert!(!ctl.internals().enabled);
+        ctl.set_enabled(true);
+        ctl.reset();
+        assert_eq!(ctl.current_loop().pr().resonators()[0].amplitude(), 0.0);
+    }
+
+    #[test]
+    fn validation_names_the_field() {
+        type Case = (fn(&mut ControllerParams), &'static str);
+        let cases: [Case; 8] = [
+            (|p| p.f_sample_hz = 0.0, "f_sample_hz"),
+            (|p| p.voltage_divider = 0, "voltage_divider"),
+            (|p| p.vo_ref_v = -1.0, "vo_ref_v"),
+            (|p| p.ip_limit_a = f64::NAN, "ip_limit_a"),
+            (|p| p.dc_bus.ti = 0.0, "dc_bus.ti"),
+            (|p| p.current.ls_h = 0.0, "current.ls_h"),
+            (|p| p.pll.v1_nominal = 0.0, "pll.v1_nominal"),
+            (|p| p.q_ref_var = f64::INFINITY, "q_ref_var"),
+        ];
+        for (f, want) in cases {
+            let mut p = params(0.0);
+            f(&mut p);
+            match Controller::new(&p) {
+                Err(ControlError::OutOfRange { name, .. }) => assert_eq!(name, want),
+                other => panic!("{want}: {other:?}"),
+            }
+        }
+        assert!(Controller::new(&params(0.0)).is_ok());
+    }
+}

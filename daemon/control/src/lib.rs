@@ -1,0 +1,60 @@
+//! vsc-control: the pure control code of vsc-hil.
+//!
+//! Everything here is plain `f64` arithmetic on state the caller owns: no I/O,
+//! no clock, no allocation, no `unsafe`. The same code runs on the daemon's
+//! real-time thread, in the offline simulation and in the tests.
+//!
+//! Layout (one module per block of the paper's control system):
+//! - [`pi`], [`lpf`]: the discrete PI regulator with anti-windup and the
+//!   first-order low-pass filter, with their discretisation documented;
+//! - [`dc_bus`]: the DC-bus voltage controller, conventional PI (eqs. 10-13)
+//!   and improved PI + LPF (eqs. 21-27), producing `i_p,ref`;
+//! - [`pr`], [`current`]: the proportional-resonant grid-current controller
+//!   with grid-voltage feedforward and optional harmonic resonators;
+//! - [`pll`]: the single-phase SOGI PLL (theta, omega, V1, lock flag);
+//! - [`controller`]: the whole cascade at its rates (current loop every
+//!   tick, DC-bus loop every Nth tick);
+//! - [`design`]: the extended symmetrical optimum and the conventional
+//!   second-order design (section 4, eqs. 12-13, 22-27);
+//! - [`analysis`]: |G_vl(jw)|, %I3 (eq. 19), exact power-step responses
+//!   (eqs. 14, 29-31), ITAE (eq. 32), open-loop phase margin (Fig. 10).
+#![forbid(unsafe_code)]
+
+pub mod analysis;
+pub mod controller;
+pub mod current;
+pub mod dc_bus;
+pub mod design;
+pub mod lpf;
+pub mod pi;
+pub mod pll;
+pub mod pr;
+
+pub use controller::{Controller, ControllerParams, Internals};
+pub use design::{Bandwidth, DcBusDesign, DcBusPlant, DesignError, DesignSpec, Margin, Scheme};
+
+/// One set of measurements sampled synchronously with the PWM: what a
+/// `Samples` frame carries.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Samples {
+    /// Grid voltage v_s \[V\].
+    pub v_s: f64,
+    /// Line current i_s \[A\], positive when the converter absorbs power from
+    /// the grid (rectifier convention of the paper, Fig. 1).
+    pub i_s: f64,
+    /// DC-bus voltage v_o \[V\].
+    pub v_o: f64,
+}
+
+/// What the controller commands the power stage for the next sampling period.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Duty {
+    /// Modulation index in \[-1, 1\]: the bridge's average AC-side voltage is
+    /// `m * v_o`.
+    pub m: f64,
+    /// PWM enable; when false the bridge is off (diodes only) and `m` is 0.
+    pub enable: bool,
+}
+
+/// Two pi.
+pub const TAU: f64 = core::f64::consts::TAU;

@@ -1,0 +1,546 @@
+//! Single-phase SOGI-PLL: grid phase theta, frequency omega, fundamental
+//! amplitude V1 and a lock flag.
+//!
+//! Convention: `v_s = V1 cos(theta)`; `theta` is the phase of the grid-voltage
+//! cosine at the sample instant just processed, wrapped to (-pi, pi].
+//!
+//! Structure:
+//! 1. SOGI (second-order generalised integrator, gain k = sqrt 2) makes the
+//!    in-phase `v_alpha ~ V1 cos(theta)` and quadrature `v_beta ~ V1 sin(theta)`
+//!    signals. Discretised by Tustin with the frequency prewarped
+//!    (`tan(w Ts / 2)`), so the band-pass peak and the exact 90 deg shift sit
+//!    at `w`; `w` follows the loop's smooth frequency estimate (adaptive SOGI).
+//! 2. Park-frame phase detector `eps = atan2(v_q, v_d)` with the estimated
+//!    angle: amplitude-independent (a sag does not change the loop gain) and
+//!    linear over +-180 deg (no false lock, no slow pull-in).
+//! 3. Loop filter PI: `w = w_nom + Kp eps + w_i`, `w_i += Ki Ts eps`,
+//!    `theta += w Ts`. Kp = 2 zeta w_n, Ki = w_n^2 with w_n = 2 pi 25 Hz and
+//!    zeta = 1.3 (overdamped: the frequency-adaptive SOGI feeds the loop's
+//!    frequency back into the phase it measures, which costs damping; at
+//!    zeta = 0.7 a 2 Hz step rings by 0.6 Hz): settling ~50 ms, and the 100-400 Hz ripple that grid
+//!    harmonics leave in eps is attenuated ~5x or more. The SOGI is a
+//!    pre-filter of the phase, not inside this loop, so it does not eat its
+//!    phase margin.
+//! 4. Cold start: the loop starts once the SOGI has seen a voltage above 10 %
+//!    of nominal for three of its time constants (`3 x 2/(k w)`, ~14 ms at
+//!    50 Hz); theta is then initialised to `atan2(v_beta, v_alpha)`, so the
+//!    loop begins with a few degrees of error instead of up to 180.
+//!
+//! Outputs: `omega` is `w_nom + w_i`, the integrator's smooth frequency
+//! estimate (without the `Kp eps` ripple); theta integrates the full `w`.
+//! `V1` is the half-cycle moving average of `sqrt(v_alpha^2 + v_beta^2)`: a
+//! window of `fs / (2 f_nom)` samples nulls every even multiple of the grid
+//! frequency, which is where odd grid harmonics land in the amplitude. The
+//! average is kept in a fixed array of [`MAF_MAX`] samples (no allocation).
+//!
+//! Lock criterion, with hysteresis in level and in time, on `err_f` = |eps|
+//! low-pass filtered (5 ms):
+//! - lock when `err_f < 3 deg`, `V1 > 0.5 V1_nom` and `|f - f_nom| < 5 Hz` have
+//!   held continuously for half a grid cycle;
+//! - unlock at once when `err_f > 10 deg`, `V1 < 0.3 V1_nom` or
+//!   `|f - f_nom| > 7.5 Hz`.
+//!
+//! A 30 % sag keeps the lock (the phase detector is amplitude-independent);
+//! +-2 Hz steps keep it too (the phase error peaks at ~3 deg).
+//!
+//! A non-finite sample is skipped: the SOGI and the integrator hold, theta
+//! coasts at the current frequency.
+
+use crate::TAU;
+use crate::controller::{ControlError, PllParams};
+
+/// Capacity of the V1 moving-average window \[samples\].
+pub const MAF_MAX: usize = 2048;
+
+const SOGI_K: f64 = core::f64::consts::SQRT_2;
+const PLL_FN_HZ: f64 = 25.0;
+const PLL_ZETA: f64 = 1.3;
+const ERR_FILTER_S: f64 = 5e-3;
+const LOCK_ERR_RAD: f64 = 3.0 * core::f64::consts::PI / 180.0;
+const UNLOCK_ERR_RAD: f64 = 10.0 * core::f64::consts::PI / 180.0;
+
+/// Single-phase SOGI-PLL.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Pll {
+    ts: f64,
+    omega_nom: f64,
+    v1_nom: f64,
+    kp: f64,
+    ki: f64,
+    // SOGI
+    va: f64,
+    vb: f64,
+    v_prev: f64,
+    sogi_omega: f64,
+    sogi_p: f64,
+    // loop
+    started: bool,
+    start_count: u32,
+    start_n: u32,
+    theta_hat: f64,
+    theta_out: f64,
+    /// cos and sin of `theta_out`, computed once per step for the Park
+    /// transform and reused by the controller's current reference.
+    cos_out: f64,
+    sin_out: f64,
+    omega_i: f64,
+    // V1 moving average
+    maf: [f64; MAF_MAX],
+    maf_n: usize,
+    maf_idx: usize,
+    maf_fill: usize,
+    maf_sum: f64,
+    v1: f64,
+    // lock
+    err_f: f64,
+    err_a: f64,
+    lock_count: u32,
+    lock_n: u32,
+    locked: bool,
+}
+
+impl Pll {
+    /// A PLL in cold start for `p`, sampled every `ts` seconds.
+    pub fn new(p: &PllParams, ts: f64) -> Result<Pll, ControlError> {
+        let fs = 1.0 / ts;
+        if !(p.grid_freq_hz.is_finite() && p.grid_freq_hz > 0.0 && p.grid_freq_hz < fs / 20.0) {
+            return Err(ControlError::OutOfRange {
+                name: "pll.grid_freq_hz",
+                value: p.grid_freq_hz,
+                range: "> 0 and < f_sample_hz / 20",
+            });
+        }
+        let maf_n = (fs / (2.0 * p.grid_freq_hz)).round();
+        if maf_n > MAF_MAX as f64 {
+            return Err(ControlError::OutOfRange {
+                name: "pll.grid_freq_hz",
+                value: p.grid_freq_hz,
+                range: ">= f_sample_hz / 4096 (the V1 half-cycle window holds 2048 samples)",
+            });
+        }
+        if !(p.v1_nominal.is_finite() && p.v1_nominal > 0.0) {
+            return Err(ControlError::OutOfRange {
+                name: "pll.v1_nominal",
+                value: p.v1_nominal,
+                range: "> 0, finite",
+            });
+        }
+        let omega_nom = TAU * p.grid_freq_hz;
+        let wn = TAU * PLL_FN_HZ;
+        let start_s = 3.0 * 2.0 / (SOGI_K * omega_nom);
+        let mut pll = Pll {
+            ts,
+            omega_nom,
+            v1_nom: p.v1_nominal,
+            kp: 2.0 * PLL_ZETA * wn,
+            ki: wn * wn,
+            va: 0.0,
+            vb: 0.0,
+            v_prev: 0.0,
+            sogi_omega: 0.0,
+            sogi_p: 0.0,
+            started: false,
+            start_count: 0,
+            start_n: (start_s / ts).ceil() as u32,
+            theta_hat: 0.0,
+            theta_out: 0.0,
+            cos_out: 1.0,
+            sin_out: 0.0,
+            omega_i: 0.0,
+            maf: [0.0; MAF_MAX],
+            maf_n: (maf_n as usize).max(1),
+            maf_idx: 0,
+            maf_fill: 0,
+            maf_sum: 0.0,
+            v1: 0.0,
+            err_f: core::f64::consts::PI,
+            err_a: (-ts / ERR_FILTER_S).exp(),
+            lock_count: 0,
+            lock_n: (0.5 / p.grid_freq_hz / ts).round() as u32,
+            locked: false,
+        };
+        pll.set_sogi_omega(omega_nom);
+        Ok(pll)
+    }
+
+    fn set_sogi_omega(&mut self, w: f64) {
+        if w != self.sogi_omega {
+            self.sogi_omega = w;
+            self.sogi_p = (0.5 * w * self.ts).tan();
+        }
+    }
+
+    /// Processes one grid-voltage sample \[V\].
+    pub fn step(&mut self, v_s: f64) {
+        if !v_s.is_finite() {
+            self.theta_out = self.theta_hat;
+            (self.sin_out, self.cos_out) = self.theta_out.sin_cos();
+            self.theta_hat = wrap(self.theta_hat + self.omega() * self.ts);
+            return;
+        }
+        self.sogi(v_s);
+        // sqrt of the sum of squares: the SOGI states are bounded (no
+        // overflow to guard against), and hypot costs a fifth of a tick.
+        let amp = (self.va * self.va + self.vb * self.vb).sqrt();
+        self.average(amp);
+
+        if !self.started {
+            if amp > 0.1 * self.v1_nom {
+                self.start_count += 1;
+            } else {
+                self.start_count = 0;
+            }
+            if self.start_count >= self.start_n {
+                self.started = true;
+                self.theta_hat = self.vb.atan2(self.va);
+            }
+        }
+
+        let mut w = self.omega_nom + self.omega_i;
+        let (s, c) = self.theta_hat.sin_cos();
+        if self.started {
+            let vd = self.va * c + self.vb * s;
+            let vq = -self.va * s + self.vb * c;
+            // Hold the loop (eps = 0, theta coasts) when the amplitude is below
+            // 5 % of nominal (the phase is noise) or has just collapsed below
+            // half its half-cycle average (grid loss: the SOGI's decaying,
+            // non-oscillating free response would drag the frequency away).
+            let hold = amp < 0.05 * self.v1_nom || amp < 0.5 * self.v1;
+            let eps = if hold { 0.0 } else { vq.atan2(vd) };
+            self.omega_i = (self.omega_i + self.ki * self.ts * eps)
+                .clamp(-0.25 * self.omega_nom, 0.25 * self.omega_nom);
+            w = (self.omega_nom + self.omega_i + self.kp * eps)
+                .clamp(0.5 * self.omega_nom, 1.5 * self.omega_nom);
+            self.err_f = self.err_a * self.err_f + (1.0 - self.err_a) * eps.abs();
+        }
+        self.theta_out = self.theta_hat;
+        (self.sin_out, self.cos_out) = (s, c);
+        self.theta_hat = wrap(self.theta_hat + w * self.ts);
+        self.set_sogi_omega(self.omega());
+        self.update_lock();
+    }
+
+    /// Tustin step of the SOGI `v_a' = k w (v - v_a) - w v_b`, `v_b' = w v_a`.
+    fn sogi(&mut self, v: f64) {
+        let p = self.sogi_p;
+        let kp = SOGI_K * p;
+        let det = 1.0 + kp + p * p;
+        let r1 = (1.0 - kp) * self.va - p * self.vb + kp * (v + self.v_prev);
+        let r2 = p * self.va + self.vb;
+        let va = (r1 - p * r2) / det;
+        let vb = (p * r1 + (1.0 + kp) * r2) / det;
+        if va.is_finite() && vb.is_finite() {
+            self.va = va;
+            self.vb = vb;
+            self.v_prev = v;
+        }
+    }
+
+    fn average(&mut self, x: f64) {
+        let n = self.maf_n;
+        let idx = self.maf_idx.min(n - 1);
+        let old = self.maf.get(idx).copied().unwrap_or(0.0);
+        if let Some(slot) = self.maf.get_mut(idx) {
+            *slot = x;
+        }
+        if self.maf_fill < n {
+            self.maf_fill += 1;
+            self.maf_sum += x;
+        } else {
+            self.maf_sum += x - old;
+        }
+        self.maf_idx = if idx + 1 >= n { 0 } else { idx + 1 };
+        if self.maf_idx == 0 {
+            // Once per window: recompute the sum, so rounding cannot drift.
+            self.maf_sum = self.maf.iter().take(n).sum();
+        }
+        self.v1 = self.maf_sum / self.maf_fill.max(1) as f64;
+    }
+
+    fn update_lock(&mut self) {
+        let df = (self.omega() - self.omega_nom).abs() / TAU;
+        let good =
+            self.started && self.err_f < LOCK_ERR_RAD && self.v1 > 0.5 * self.v1_nom && df < 5.0;
+        let bad =
+            !self.started || self.err_f > UNLOCK_ERR_RAD || self.v1 < 0.3 * self.v1_nom || df > 7.5;
+        if self.locked {
+            if bad {
+                self.locked = false;
+                self.lock_count = 0;
+            }
+        } else if good {
+            self.lock_count = self.lock_count.saturating_add(1);
+            if self.lock_count >= self.lock_n {
+                self.locked = true;
+            }
+        } else {
+            self.lock_count = 0;
+        }
+    }
+
+    /// Grid phase at the last sample \[rad\], in (-pi, pi].
+    pub fn theta(&self) -> f64 {
+        self.theta_out
+    }
+
+    /// `(sin theta, cos theta)` of [`Self::theta`], already computed.
+    pub fn sin_cos(&self) -> (f64, f64) {
+        (self.sin_out, self.cos_out)
+    }
+
+    /// Grid angular frequency estimate \[rad/s\] (smooth: the loop integrator).
+    pub fn omega(&self) -> f64 {
+        self.omega_nom + self.omega_i
+    }
+
+    /// Nominal angular frequency \[rad/s\].
+    pub fn omega_nominal(&self) -> f64 {
+        self.omega_nom
+    }
+
+    /// Peak fundamental voltage estimate \[V\].
+    pub fn v1(&self) -> f64 {
+        self.v1
+    }
+
+    /// Nominal V1 \[V\].
+    pub fn v1_nominal(&self) -> f64 {
+        self.v1_nom
+    }
+
+    /// Lock flag (see the module doc for the criterion).
+    pub fn locked(&self) -> bool {
+        self.locked
+    }
+
+    /// Filtered |phase error| \[rad\] the lock criterion uses.
+    pub fn phase_error(&self) -> f64 {
+        self.err_f
+    }
+
+    /// In-phase and quadrature SOGI outputs \[V\].
+    pub fn alpha_beta(&self) -> (f64, f64) {
+        (self.va, self.vb)
+    }
+
+    /// Back to cold start.
+    pub fn reset(&mut self) {
+        let keep = (self.ts, self.omega_nom, self.v1_nom);
+        let p = PllParams {
+            grid_freq_hz: keep.1 / TAU,
+            v1_nominal: keep.2,
+        };
+        if let Ok(fresh) = Pll::new(&p, keep.0) {
+            *self = fresh;
+        }
+    }
+}
+
+fn wrap(x: f64) -> f64 {
+    let y = x.rem_euclid(TAU);
+    if y > core::f64::consts::PI {
+        y - TAU
+    } else {
+        y
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TS: f64 = 50e-6;
+    const V1: f64 = 325.27;
+
+    fn pll() -> Pll {
+        Pll::new(
+            &PllParams {
+                grid_freq_hz: 50.0,
+                v1_nominal: V1,
+            },
+            TS,
+        )
+        .unwrap()
+    }
+
+    /// A grid with a phase-continuous fundamental and optional harmonics
+    /// `(order, relative amplitude, phase)`.
+    struct Grid {
+        theta: f64,
+        f: f64,
+        amp: f64,
+        harm: [(f64, f64, f64); 3],
+    }
+
+    impl Grid {
+        fn new(phase0: f64) -> Grid {
+            Grid {
+                theta: phase0,
+                f: 50.0,
+                amp: V1,
+                harm: [(3.0, 0.0, 0.0); 3],
+            }
+        }
+        fn sample(&self) -> f64 {
+            let mut v = self.amp * self.theta.cos();
+            for (h, a, ph) in self.harm {
+                v += a * V1 * (h * self.theta + ph).cos();
+            }
+            v
+        }
+        fn advance(&mut self) {
+            self.theta = wrap(self.theta + TAU * self.f * TS);
+        }
+    }
+
+    fn theta_err(p: &Pll, g: &Grid) -> f64 {
+        wrap(p.theta() - g.theta)
+    }
+
+    /// Steps PLL and grid n samples, calling `f` after each PLL step.
+    fn run(p: &mut Pll, g: &mut Grid, n: usize, mut f: impl FnMut(usize, &Pll, &Grid)) {
+        for k in 0..n {
+            p.step(g.sample());
+            f(k, p, g);
+            g.advance();
+        }
+    }
+
+    #[test]
+    fn locks_within_three_cycles_from_any_phase() {
+        for i in 0..12 {
+            let phase0 = -3.0 + 0.5 * f64::from(i);
+            let mut p = pll();
+            let mut g = Grid::new(phase0);
+            let mut lock_at = None;
+            run(&mut p, &mut g, 1200, |k, p, _| {
+                if p.locked() && lock_at.is_none() {
+                    lock_at = Some(k);
+                }
+            });
+            let k = lock_at.unwrap_or_else(|| panic!("no lock in 60 ms from {phase0} rad"));
+            eprintln!(
+                "phase0 {phase0:+.1} rad: locked at {:.2} ms",
+                k as f64 * TS * 1e3
+            );
+            assert!(k as f64 * TS <= 0.060, "lock at {} ms", k as f64 * TS * 1e3);
+            // Once locked it stays locked and is accurate.
+            let mut max_err: f64 = 0.0;
+            run(&mut p, &mut g, 2000, |_, p, g| {
+                assert!(p.locked());
+                max_err = max_err.max(theta_err(p, g).abs());
+            });
+            assert!(
+                max_err.to_degrees() < 1.0,
+                "theta error {} deg",
+                max_err.to_degrees()
+            );
+            assert!((p.v1() - V1).abs() < 0.005 * V1);
+            assert!((p.omega() / TAU - 50.0).abs() < 0.05);
+        }
+    }
+
+    #[test]
+    fn tracks_frequency_steps() {
+        for df in [2.0, -2.0] {
+            let mut p = pll();
+            let mut g = Grid::new(0.7);
+            run(&mut p, &mut g, 4000, |_, _, _| {});
+            assert!(p.locked());
+            g.f = 50.0 + df;
+            let mut f_err_after = 0.0f64;
+            let mut th_err_end = 0.0f64;
+            let mut kept = true;
+            run(&mut p, &mut g, 4000, |k, p, g| {
+                kept &= p.locked();
+                if k as f64 * TS >= 0.060 {
+                    f_err_after = f_err_after.max((p.omega() / TAU - g.f).abs());
+                }
+                if k >= 3000 {
+                    th_err_end = th_err_end.max(theta_err(p, g).abs());
+                }
+            });
+            eprintln!("{df:+} Hz step: max |f error| after 60 ms {f_err_after:.4} Hz");
+            assert!(kept, "lock lost on a {df} Hz step");
+            assert!(
+                f_err_after < 0.1,
+                "{df} Hz step: frequency error {f_err_after} Hz after 60 ms"
+            );
+            assert!(
+                th_err_end.to_degrees() < 0.1,
+                "theta error {} deg",
+                th_err_end.to_degrees()
+            );
+        }
+    }
+
+    #[test]
+    fn follows_sag_and_keeps_lock() {
+        let mut p = pll();
+        let mut g = Grid::new(-1.2);
+        run(&mut p, &mut g, 4000, |_, _, _| {});
+        assert!(p.locked());
+        g.amp = 0.7 * V1;
+        let mut kept = true;
+        let mut v1_err_after: f64 = 0.0;
+        run(&mut p, &mut g, 4000, |k, p, _| {
+            kept &= p.locked();
+            if k as f64 * TS >= 0.060 {
+                v1_err_after = v1_err_after.max((p.v1() - 0.7 * V1).abs() / (0.7 * V1));
+            }
+        });
+        eprintln!("sag: V1 error after 60 ms <= {:.3} %", 100.0 * v1_err_after);
+        assert!(kept, "lock lost on the sag");
+        assert!(v1_err_after < 0.01, "V1 error {v1_err_after} after 60 ms");
+    }
+
+    #[test]
+    fn rejects_harmonics() {
+        // 3rd 1.5 %, 5th 2 %, 7th 1.5 %: THD = 2.9 %.
+        let mut p = pll();
+        let mut g = Grid::new(0.2);
+        g.harm = [(3.0, 0.015, 0.4), (5.0, 0.02, -1.1), (7.0, 0.015, 2.5)];
+        run(&mut p, &mut g, 6000, |_, _, _| {});
+        assert!(p.locked());
+        let (mut th_max, mut v1_max): (f64, f64) = (0.0, 0.0);
+        run(&mut p, &mut g, 4000, |_, p, g| {
+            th_max = th_max.max(theta_err(p, g).abs());
+            v1_max = v1_max.max((p.v1() - V1).abs() / V1);
+            assert!(p.locked());
+        });
+        eprintln!(
+            "harmonics: theta error {:.3} deg, V1 error {:.3} %",
+            th_max.to_degrees(),
+            100.0 * v1_max
+        );
+        assert!(
+            th_max.to_degrees() < 2.0,
+            "theta ripple {} deg",
+            th_max.to_degrees()
+        );
+        assert!(v1_max < 0.01, "V1 ripple {v1_max}");
+    }
+
+    #[test]
+    fn loses_lock_on_grid_loss_and_survives_nan() {
+        let mut p = pll();
+        let mut g = Grid::new(0.0);
+        run(&mut p, &mut g, 4000, |_, _, _| {});
+        assert!(p.locked());
+        p.step(f64::NAN);
+        assert!(p.theta().is_finite() && p.omega().is_finite());
+        g.amp = 0.0;
+        let mut unlocked_at = None;
+        run(&mut p, &mut g, 2000, |k, p, _| {
+            if !p.locked() && unlocked_at.is_none() {
+                unlocked_at = Some(k);
+            }
+        });
+        eprintln!(
+            "grid loss: unlocked after {unlocked_at:?} samples, f = {} Hz",
+            p.omega() / TAU
+        );
+        assert!(unlocked_at.is_some_and(|k| k < 400), "unlock within 20 ms");
+        assert!((p.omega() / TAU - 50.0).abs() < 1.0);
+    }
+}

@@ -1,0 +1,433 @@
+//! Proportional-resonant regulator `Kp + sum_h Kr_h (s cos phi_h - w_h sin phi_h) / (s^2 + w_h^2)`.
+//!
+//! Each resonator is the two-integrator loop `x1' = Kr e - w x2`,
+//! `x2' = w x1` (so `x1 = Kr s/(s^2+w^2) e`, `x2 = Kr w/(s^2+w^2) e`),
+//! discretised exactly for a held input (ZOH):
+//!
+//! ```text
+//! x[k+1] = R(w Ts) x[k] + b e[k],   R = [[cos, -sin], [sin, cos]],
+//! b = Kr [sin(w Ts), 1 - cos(w Ts)] / w
+//! y[k]   = cos(phi) x1[k] - sin(phi) x2[k]
+//! ```
+//!
+//! The homogeneous part is an exact rotation, so the poles are `exp(+-j w Ts)`:
+//! the resonant peak is exactly at `w` (no Tustin warping, no prewarping to
+//! get right), the gain there is unbounded (limited only by rounding), and the
+//! frequency can be changed on line by recomputing `cos, sin, b` without a
+//! jump in the state. The output rotation `phi` is a phase lead at the
+//! resonance used to compensate the loop's delay (see [`crate::current`]); the
+//! ZOH form itself lags the continuous resonator by half a sample at `w`.
+//!
+//! Anti-windup: [`Resonator::hold`] advances the state without input (the
+//! amplitude stays constant instead of growing) and the state amplitude is
+//! clamped to a caller-given limit.
+//!
+//! Invariants: state finite (non-finite errors are not integrated), amplitude
+//! `sqrt(x1^2 + x2^2) <= limit`.
+
+/// Minimal complex number for the construction-time frequency-response
+/// computations (never used on the sample path).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Cplx {
+    /// Real part.
+    pub re: f64,
+    /// Imaginary part.
+    pub im: f64,
+}
+
+impl Cplx {
+    /// `re + j im`.
+    pub const fn new(re: f64, im: f64) -> Cplx {
+        Cplx { re, im }
+    }
+    /// `exp(j phi)`.
+    pub fn expj(phi: f64) -> Cplx {
+        Cplx::new(phi.cos(), phi.sin())
+    }
+    /// Sum.
+    pub fn plus(self, o: Cplx) -> Cplx {
+        Cplx::new(self.re + o.re, self.im + o.im)
+    }
+    /// Difference.
+    pub fn minus(self, o: Cplx) -> Cplx {
+        Cplx::new(self.re - o.re, self.im - o.im)
+    }
+    /// Product.
+    pub fn times(self, o: Cplx) -> Cplx {
+        Cplx::new(
+            self.re * o.re - self.im * o.im,
+            self.re * o.im + self.im * o.re,
+        )
+    }
+    /// Real scaling.
+    pub fn scale(self, k: f64) -> Cplx {
+        Cplx::new(self.re * k, self.im * k)
+    }
+    /// Quotient.
+    pub fn over(self, o: Cplx) -> Cplx {
+        let d = o.re * o.re + o.im * o.im;
+        Cplx::new(
+            (self.re * o.re + self.im * o.im) / d,
+            (self.im * o.re - self.re * o.im) / d,
+        )
+    }
+    /// Modulus.
+    pub fn abs(self) -> f64 {
+        self.re.hypot(self.im)
+    }
+    /// Argument \[rad\].
+    pub fn arg(self) -> f64 {
+        self.im.atan2(self.re)
+    }
+}
+
+/// One resonator, ZOH-exact (see the module doc).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Resonator {
+    kr: f64,
+    omega: f64,
+    ts: f64,
+    cos_phi: f64,
+    sin_phi: f64,
+    rc: f64,
+    rs: f64,
+    b1: f64,
+    b2: f64,
+    x1: f64,
+    x2: f64,
+    limit: f64,
+}
+
+impl Resonator {
+    /// A resonator at rest: gain `kr` \[1/s times the proportional unit\],
+    /// resonant frequency `omega` \[rad/s\], lead `phi` \[rad\], period `ts`.
+    /// The amplitude limit starts at `f64::MAX`.
+    pub fn new(kr: f64, omega: f64, phi: f64, ts: f64) -> Resonator {
+        let mut r = Resonator {
+            kr,
+            omega: 0.0,
+            ts,
+            cos_phi: phi.cos(),
+            sin_phi: phi.sin(),
+            rc: 1.0,
+            rs: 0.0,
+            b1: 0.0,
+            b2: 0.0,
+            x1: 0.0,
+            x2: 0.0,
+            limit: f64::MAX,
+        };
+        r.set_omega(omega);
+        r
+    }
+
+    /// Moves the resonance to `omega` \[rad/s\] (> 0, below Nyquist;
+    /// otherwise ignored). The state is kept.
+    pub fn set_omega(&mut self, omega: f64) {
+        let th = omega * self.ts;
+        if !(omega.is_finite() && omega > 0.0 && th < core::f64::consts::PI) {
+            return;
+        }
+        self.omega = omega;
+        self.rc = th.cos();
+        self.rs = th.sin();
+        self.b1 = self.kr * self.rs / omega;
+        // 1 - cos(th) = 2 sin^2(th/2), without cancellation.
+        let sh = (0.5 * th).sin();
+        self.b2 = self.kr * 2.0 * sh * sh / omega;
+    }
+
+    /// Resonant frequency \[rad/s\].
+    pub fn omega(&self) -> f64 {
+        self.omega
+    }
+
+    /// Gain Kr.
+    pub fn kr(&self) -> f64 {
+        self.kr
+    }
+
+    /// Lead angle phi \[rad\].
+    pub fn lead(&self) -> f64 {
+        self.sin_phi.atan2(self.cos_phi)
+    }
+
+    /// Sets the amplitude limit (> 0; otherwise ignored).
+    pub fn set_limit(&mut self, limit: f64) {
+        if limit > 0.0 && !limit.is_nan() {
+            self.limit = limit;
+        }
+    }
+
+    /// Output `y[k]` (depends on past errors only).
+    pub fn output(&self) -> f64 {
+        self.cos_phi * self.x1 - self.sin_phi * self.x2
+    }
+
+    /// Advances the state with the error `e[k]` (non-finite: [`Self::hold`]).
+    pub fn update(&mut self, e: f64) {
+        let e = if e.is_finite() { e } else { 0.0 };
+        let x1 = self.rc * self.x1 - self.rs * self.x2 + self.b1 * e;
+        let x2 = self.rs * self.x1 + self.rc * self.x2 + self.b2 * e;
+        self.set_state(x1, x2);
+    }
+
+    /// Advances the state without input (anti-windup): the oscillation keeps
+    /// its amplitude and phase progression.
+    pub fn hold(&mut self) {
+        self.update(0.0);
+    }
+
+    fn set_state(&mut self, x1: f64, x2: f64) {
+        if !(x1.is_finite() && x2.is_finite()) {
+            return;
+        }
+        let a2 = x1 * x1 + x2 * x2;
+        if a2 > self.limit * self.limit {
+            let k = self.limit / a2.sqrt();
+            self.x1 = x1 * k;
+            self.x2 = x2 * k;
+        } else {
+            self.x1 = x1;
+            self.x2 = x2;
+        }
+    }
+
+    /// State amplitude `sqrt(x1^2 + x2^2)`.
+    pub fn amplitude(&self) -> f64 {
+        self.x1.hypot(self.x2)
+    }
+
+    /// Clears the state.
+    pub fn reset(&mut self) {
+        self.x1 = 0.0;
+        self.x2 = 0.0;
+    }
+
+    /// Discrete frequency response `c^T (zI - R)^-1 b` at `z = exp(j w Ts)`.
+    /// Exactly at the pole (`w` equal to the resonant frequency, to the last
+    /// bit) the gain is unbounded: returned as `(+inf, 0)`.
+    pub fn response(&self, omega: f64) -> Cplx {
+        let z = Cplx::expj(omega * self.ts);
+        let zc = z.minus(Cplx::new(self.rc, 0.0));
+        let det = zc.times(zc).plus(Cplx::new(self.rs * self.rs, 0.0));
+        if det.re == 0.0 && det.im == 0.0 {
+            return Cplx::new(f64::INFINITY, 0.0);
+        }
+        let v1 = zc.scale(self.b1).minus(Cplx::new(self.rs * self.b2, 0.0));
+        let v2 = Cplx::new(self.rs * self.b1, 0.0).plus(zc.scale(self.b2));
+        v1.scale(self.cos_phi)
+            .minus(v2.scale(self.sin_phi))
+            .over(det)
+    }
+}
+
+/// Harmonic orders of the resonators of a [`Pr`]: the fundamental, then the
+/// optional 3rd, 5th and 7th.
+pub const ORDERS: [u32; 4] = [1, 3, 5, 7];
+
+/// PR regulator: proportional gain plus the fundamental resonator and up to
+/// three harmonic ones.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pr {
+    kp: f64,
+    res: [Resonator; 4],
+    active: [bool; 4],
+}
+
+impl Pr {
+    /// `kp`, and per order in [`ORDERS`]: gain `kr`, lead `phi`, and whether
+    /// it is active (index 0, the fundamental, is always active).
+    pub fn new(
+        kp: f64,
+        omega1: f64,
+        kr: [f64; 4],
+        phi: [f64; 4],
+        active: [bool; 4],
+        ts: f64,
+    ) -> Pr {
+        let mut res = [Resonator::new(0.0, omega1, 0.0, ts); 4];
+        for (i, r) in res.iter_mut().enumerate() {
+            *r = Resonator::new(kr[i], omega1 * f64::from(ORDERS[i]), phi[i], ts);
+        }
+        let mut active = active;
+        active[0] = true;
+        Pr { kp, res, active }
+    }
+
+    /// Proportional gain.
+    pub fn kp(&self) -> f64 {
+        self.kp
+    }
+
+    /// The resonators (inactive ones included; see [`Self::active`]).
+    pub fn resonators(&self) -> &[Resonator; 4] {
+        &self.res
+    }
+
+    /// Which resonators are active.
+    pub fn active(&self) -> [bool; 4] {
+        self.active
+    }
+
+    /// Output for the error `e[k]`: `Kp e[k] + sum y_h[k]` (the resonators'
+    /// part depends on past errors only). Does not advance the state.
+    pub fn output(&self, e: f64) -> f64 {
+        let mut y = self.kp * e;
+        for (r, on) in self.res.iter().zip(self.active) {
+            if on {
+                y += r.output();
+            }
+        }
+        y
+    }
+
+    /// Advances the active resonators with `e[k]`, or holds them (`hold`:
+    /// anti-windup while the actuator saturates).
+    pub fn advance(&mut self, e: f64, hold: bool) {
+        for (r, on) in self.res.iter_mut().zip(self.active) {
+            if on {
+                if hold { r.hold() } else { r.update(e) }
+            }
+        }
+    }
+
+    /// Moves the fundamental to `omega1` and the harmonics to their multiples.
+    pub fn set_omega(&mut self, omega1: f64) {
+        for (r, h) in self.res.iter_mut().zip(ORDERS) {
+            r.set_omega(omega1 * f64::from(h));
+        }
+    }
+
+    /// Amplitude limit of every resonator's state.
+    pub fn set_limit(&mut self, limit: f64) {
+        for r in &mut self.res {
+            r.set_limit(limit);
+        }
+    }
+
+    /// Clears every resonator.
+    pub fn reset(&mut self) {
+        for r in &mut self.res {
+            r.reset();
+        }
+    }
+
+    /// Discrete frequency response of the whole regulator at `omega` \[rad/s\].
+    pub fn response(&self, omega: f64) -> Cplx {
+        let mut h = Cplx::new(self.kp, 0.0);
+        for (r, on) in self.res.iter().zip(self.active) {
+            if on {
+                h = h.plus(r.response(omega));
+            }
+        }
+        h
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::TAU;
+
+    const TS: f64 = 50e-6;
+
+    fn pr() -> Pr {
+        // Paper-sized: Kp ~ 2 pi 1 kHz * 8.2 mH, Kr for a few degrees at 1 kHz.
+        Pr::new(
+            51.5,
+            TAU * 50.0,
+            [16_000.0, 8000.0, 8000.0, 8000.0],
+            [0.0; 4],
+            [true, false, false, false],
+            TS,
+        )
+    }
+
+    #[test]
+    fn gain_at_grid_frequency_is_huge_and_peak_is_exact() {
+        let c = pr();
+        let w0 = TAU * 50.0;
+        let g0 = c.response(w0).abs();
+        assert!(g0 >= 1e4, "|PR(j w0)| = {g0}");
+        // A hair off the pole the gain is finite and still huge.
+        for df in [1e-6, -1e-6, 1e-3, -1e-3] {
+            let g = c.response(w0 + TAU * df).abs();
+            assert!(g.is_finite() && g >= 1e4, "|PR| at 50 Hz {df:+} Hz = {g}");
+        }
+        // Scan 49.5..50.5 Hz in 1 mHz steps: the maximum is at 50 Hz.
+        let mut best = (0.0, 0.0);
+        for i in -500..=500 {
+            let f = 50.0 + f64::from(i) * 1e-3;
+            let g = c.response(TAU * f).abs();
+            if g > best.1 {
+                best = (f, g);
+            }
+        }
+        assert!((best.0 - 50.0).abs() < 0.01, "peak at {} Hz", best.0);
+        // Pole angle from the coefficients: exactly w0 Ts.
+        let r = &c.resonators()[0];
+        let f_pole = r.rs.atan2(r.rc) / TS / TAU;
+        assert!((f_pole - 50.0).abs() < 1e-9, "pole at {f_pole} Hz");
+        // Far from resonance it is a P regulator plus ~ Kr/w in quadrature.
+        let g1k = c.response(TAU * 1000.0);
+        assert!((g1k.re - 51.5).abs() < 0.5, "{g1k:?}");
+        assert!((g1k.im + 16_000.0 / (TAU * 1000.0)).abs() < 0.2, "{g1k:?}");
+    }
+
+    #[test]
+    fn matches_continuous_resonator_away_from_peak() {
+        // ZOH resonator vs Kr s/(s^2+w0^2) times the half-sample lag of the hold.
+        let r = Resonator::new(1000.0, TAU * 50.0, 0.0, TS);
+        for f in [10.0, 30.0, 80.0, 200.0, 500.0] {
+            let w = TAU * f;
+            let w0 = TAU * 50.0;
+            let cont =
+                Cplx::new(0.0, 1000.0 * w / (w0 * w0 - w * w)).times(Cplx::expj(-w * TS / 2.0));
+            let d = r.response(w);
+            assert!(
+                d.minus(cont).abs() < 2e-3 * cont.abs(),
+                "{f} Hz: {d:?} vs {cont:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn frequency_change_moves_peak_and_keeps_state() {
+        let mut c = pr();
+        for k in 0..2000 {
+            c.advance((TAU * 50.0 * k as f64 * TS).cos(), false);
+        }
+        let a = c.resonators()[0].amplitude();
+        c.set_omega(TAU * 52.0);
+        assert_eq!(c.resonators()[0].amplitude(), a);
+        let mut best = (0.0, 0.0);
+        for i in -500..=500 {
+            let f = 52.0 + f64::from(i) * 1e-3;
+            let g = c.response(TAU * f).abs();
+            if g > best.1 {
+                best = (f, g);
+            }
+        }
+        assert!((best.0 - 52.0).abs() < 0.01);
+    }
+
+    #[test]
+    fn hold_keeps_amplitude_and_limit_clamps() {
+        let mut r = Resonator::new(5000.0, TAU * 50.0, 0.3, TS);
+        for k in 0..4000 {
+            r.update((TAU * 50.0 * k as f64 * TS).sin());
+        }
+        let a = r.amplitude();
+        assert!(a > 1.0);
+        for _ in 0..100_000 {
+            r.hold();
+        }
+        assert!((r.amplitude() - a).abs() < 1e-9 * a);
+        r.set_limit(0.5 * a);
+        r.update(0.0);
+        assert!(r.amplitude() <= 0.5 * a * (1.0 + 1e-12));
+        r.update(f64::NAN);
+        assert!(r.output().is_finite());
+    }
+}

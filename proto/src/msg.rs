@@ -1,0 +1,392 @@
+//! Typed messages in physical units: what the controller, the emulator and
+//! the tools exchange, independent of bit positions.
+//!
+//! Scaled values are `f64` in SI units (V, A, ohm, Hz) or plain fractions;
+//! state selectors are enums whose discriminants are the wire values (and the
+//! DBC `VAL_` tables); fault sets are a `u16` bit set whose bit `i` is DBC
+//! signal start bit `16 + i`. Everything is `Copy`, so messages travel
+//! through the real-time queues by value.
+
+use crate::frame::Counter;
+
+macro_rules! wire_enum {
+    (
+        $(#[$meta:meta])*
+        $name:ident {
+            $(
+                $(#[$vmeta:meta])*
+                $var:ident = $val:literal => $label:literal
+            ),+ $(,)?
+        }
+    ) => {
+        $(#[$meta])*
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+        #[repr(u8)]
+        pub enum $name {
+            $( $(#[$vmeta])* $var = $val ),+
+        }
+
+        impl $name {
+            /// Every value, in wire order.
+            pub const ALL: &'static [Self] = &[$(Self::$var),+];
+            /// `(wire value, DBC label)` pairs, as in the DBC `VAL_` table.
+            pub const TABLE: &'static [(u8, &'static str)] = &[$(($val, $label)),+];
+
+            /// The wire value.
+            #[inline]
+            pub const fn raw(self) -> u8 {
+                self as u8
+            }
+
+            /// The value for wire value `raw`, if it is defined.
+            #[inline]
+            pub const fn from_raw(raw: u8) -> Option<Self> {
+                match raw {
+                    $( $val => Some(Self::$var), )+
+                    _ => None,
+                }
+            }
+
+            /// The DBC label.
+            pub const fn label(self) -> &'static str {
+                match self {
+                    $( Self::$var => $label, )+
+                }
+            }
+        }
+
+        impl core::fmt::Display for $name {
+            fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+                f.write_str(self.label())
+            }
+        }
+    };
+}
+
+wire_enum! {
+    /// State machine of the power stage, reported in [`StageStatus`].
+    StageState {
+        /// Booting, not yet ready to take commands.
+        #[default]
+        Init = 0 => "init",
+        /// Ready, PWM gated off.
+        Standby = 1 => "standby",
+        /// DC bus charging through the precharge path.
+        Precharge = 2 => "precharge",
+        /// PWM switching under Duty commands.
+        Running = 3 => "running",
+        /// Tripped; PWM gated off until the fault is cleared.
+        Fault = 4 => "fault",
+        /// Orderly shutdown in progress.
+        Shutdown = 5 => "shutdown",
+    }
+}
+
+wire_enum! {
+    /// State machine of the controller daemon, reported in [`DaemonStatus`].
+    DaemonState {
+        /// Starting up (configuration, RT setup).
+        #[default]
+        Init = 0 => "init",
+        /// Ready, not commanding PWM.
+        Standby = 1 => "standby",
+        /// Locking the PLL to the grid before enabling PWM.
+        Syncing = 2 => "syncing",
+        /// Closed-loop control running.
+        Running = 3 => "running",
+        /// Tripped; commanding PWM off.
+        Fault = 4 => "fault",
+        /// Orderly shutdown in progress.
+        Shutdown = 5 => "shutdown",
+    }
+}
+
+wire_enum! {
+    /// Fault an emulated stage injects on [`EmuCommand`]; the meaning of
+    /// [`EmuCommand::fault_param`] depends on it.
+    EmuFault {
+        /// No injected fault (clears a previous one).
+        #[default]
+        None = 0 => "none",
+        /// Drop the next `fault_param` Samples frames.
+        DropSamples = 1 => "drop_samples",
+        /// Send the next `fault_param` Samples frames with a wrong CRC.
+        CorruptCrc = 2 => "corrupt_crc",
+        /// Repeat the alive counter for the next `fault_param` Samples frames.
+        FreezeCounter = 3 => "freeze_counter",
+        /// Delay every Samples frame by `fault_param` microseconds.
+        DelaySamples = 4 => "delay_samples",
+        /// Stay off the bus for `fault_param` milliseconds, as after bus-off.
+        BusOff = 5 => "bus_off",
+        /// Trip on DC-bus overvoltage now.
+        OvervoltageTrip = 6 => "overvoltage_trip",
+        /// Ignore Duty commands (hold the last one) for `fault_param` milliseconds.
+        PwmStuck = 7 => "pwm_stuck",
+        /// Remove the grid voltage for `fault_param` milliseconds.
+        GridLoss = 8 => "grid_loss",
+    }
+}
+
+/// Set of fault bits, shared by [`StageStatus`] and [`DaemonStatus`]; each
+/// side sets the ones it detects. Bit `i` is DBC signal [`Faults::NAMES`]`[i]`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub struct Faults(u16);
+
+impl Faults {
+    /// No fault.
+    pub const NONE: Faults = Faults(0);
+    /// DC-bus voltage above its trip limit.
+    pub const OVERVOLTAGE: Faults = Faults(1 << 0);
+    /// DC-bus voltage below its limit while running.
+    pub const UNDERVOLTAGE: Faults = Faults(1 << 1);
+    /// Line current above its trip limit.
+    pub const OVERCURRENT: Faults = Faults(1 << 2);
+    /// Grid voltage or frequency outside limits, or grid lost.
+    pub const GRID_FAULT: Faults = Faults(1 << 3);
+    /// Grid synchronisation lost.
+    pub const PLL_UNLOCKED: Faults = Faults(1 << 4);
+    /// The peer's frames stopped arriving within their E2E timeout.
+    pub const CAN_TIMEOUT: Faults = Faults(1 << 5);
+    /// E2E errors on received frames above the configured threshold.
+    pub const E2E_ERRORS: Faults = Faults(1 << 6);
+    /// The real-time loop missed more consecutive deadlines than allowed.
+    pub const DEADLINE_OVERRUN: Faults = Faults(1 << 7);
+    /// The CAN controller went bus-off.
+    pub const BUS_OFF: Faults = Faults(1 << 8);
+    /// No fresh Duty in time; PWM gated off by the watchdog.
+    pub const PWM_WATCHDOG: Faults = Faults(1 << 9);
+    /// A fault injected by an [`EmuCommand`] is active.
+    pub const EMU_INJECTED: Faults = Faults(1 << 10);
+    /// Temperature above its limit.
+    pub const OVERTEMPERATURE: Faults = Faults(1 << 11);
+    /// Internal error (configuration mismatch, failed self-check).
+    pub const INTERNAL: Faults = Faults(1 << 12);
+
+    /// DBC signal names of the fault bits; index = bit number.
+    pub const NAMES: [&'static str; 13] = [
+        "overvoltage",
+        "undervoltage",
+        "overcurrent",
+        "grid_fault",
+        "pll_unlocked",
+        "can_timeout",
+        "e2e_errors",
+        "deadline_overrun",
+        "bus_off",
+        "pwm_watchdog",
+        "emu_injected",
+        "overtemperature",
+        "internal",
+    ];
+    /// Mask of the defined bits; the others are reserved (sent 0, ignored).
+    pub const KNOWN: u16 = (1 << Self::NAMES.len()) - 1;
+
+    /// The set with the defined bits of `bits`; reserved bits are dropped.
+    #[inline]
+    pub const fn from_bits_truncate(bits: u16) -> Self {
+        Faults(bits & Self::KNOWN)
+    }
+
+    /// The bits.
+    #[inline]
+    pub const fn bits(self) -> u16 {
+        self.0
+    }
+
+    /// No bit set.
+    #[inline]
+    pub const fn is_empty(self) -> bool {
+        self.0 == 0
+    }
+
+    /// Every bit of `other` is set in `self`.
+    #[inline]
+    pub const fn contains(self, other: Faults) -> bool {
+        self.0 & other.0 == other.0
+    }
+
+    /// Sets the bits of `other`.
+    #[inline]
+    pub const fn insert(&mut self, other: Faults) {
+        self.0 |= other.0;
+    }
+
+    /// Clears the bits of `other`.
+    #[inline]
+    pub const fn remove(&mut self, other: Faults) {
+        self.0 &= !other.0;
+    }
+
+    /// DBC names of the set bits, lowest bit first.
+    pub fn names(self) -> impl Iterator<Item = &'static str> {
+        Self::NAMES
+            .iter()
+            .enumerate()
+            .filter(move |(i, _)| self.0 & (1 << i) != 0)
+            .map(|(_, n)| *n)
+    }
+}
+
+impl core::ops::BitOr for Faults {
+    type Output = Faults;
+    fn bitor(self, rhs: Faults) -> Faults {
+        Faults(self.0 | rhs.0)
+    }
+}
+
+impl core::ops::BitOrAssign for Faults {
+    fn bitor_assign(&mut self, rhs: Faults) {
+        self.0 |= rhs.0;
+    }
+}
+
+/// Synchronously sampled measurements (STAGE -> VSCD, every sampling period).
+///
+/// The frame's alive counter is the sample sequence number; [`Duty`] echoes it.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Samples {
+    /// Grid voltage v_s, V (wire: int16 x 0.02 V, +-655.36 V).
+    pub v_s: f64,
+    /// Line current i_s, A (wire: int16 x 0.002 A, +-65.536 A).
+    pub i_s: f64,
+    /// DC-bus voltage v_o, V (wire: uint16 x 0.02 V, 0..1310.7 V).
+    pub v_o: f64,
+    /// PWM outputs switching at the sampling instant.
+    pub pwm_active: bool,
+    /// At least one stage fault active (details in [`StageStatus`]).
+    pub stage_fault: bool,
+}
+
+/// Modulation command (VSCD -> STAGE, one per received [`Samples`]).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Duty {
+    /// Modulation index in [-1, 1] (wire: int16 / 32767).
+    pub modulation: f64,
+    /// Switch the PWM outputs; when false the stage gates off.
+    pub pwm_enable: bool,
+    /// Alive counter of the Samples frame this command answers.
+    pub sample_counter: Counter,
+}
+
+/// Power stage heartbeat (STAGE -> VSCD, 100 Hz).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct StageStatus {
+    /// Stage state machine.
+    pub state: StageState,
+    /// Active faults.
+    pub faults: Faults,
+    /// E2E errors on received Duty frames (wrapping).
+    pub duty_rx_errors: u16,
+    /// Duty frames that did not answer the latest sample (wrapping).
+    pub stale_duty: u16,
+}
+
+/// Controller daemon heartbeat (VSCD -> STAGE, 100 Hz).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct DaemonStatus {
+    /// Daemon state machine.
+    pub state: DaemonState,
+    /// Active faults.
+    pub faults: Faults,
+    /// E2E errors on received Samples frames (wrapping).
+    pub sample_rx_errors: u16,
+    /// Missed real-time loop periods (wrapping).
+    pub deadline_misses: u16,
+}
+
+/// Test-rig command to an emulated stage (RIG -> STAGE, on change).
+///
+/// It carries the whole desired emulator state, so a lost frame is healed by
+/// the next one.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct EmuCommand {
+    /// Connect the resistive DC-bus load.
+    pub load_connect: bool,
+    /// Load resistance, ohm (wire: uint16 x 0.02 ohm, 0..1310.7 ohm).
+    pub load_resistance: f64,
+    /// Grid sag depth, fraction of nominal in [0, 1] (wire: 7 bits x 0.01).
+    pub grid_sag: f64,
+    /// Grid frequency offset from nominal, Hz (wire: int8 x 0.05 Hz, -6.4..6.35 Hz).
+    pub freq_step: f64,
+    /// Fault to inject.
+    pub fault: EmuFault,
+    /// Parameter of `fault` (see [`EmuFault`]).
+    pub fault_param: u16,
+}
+
+/// Any vsc message.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Message {
+    /// See [`Samples`].
+    Samples(Samples),
+    /// See [`Duty`].
+    Duty(Duty),
+    /// See [`StageStatus`].
+    StageStatus(StageStatus),
+    /// See [`DaemonStatus`].
+    DaemonStatus(DaemonStatus),
+    /// See [`EmuCommand`].
+    EmuCommand(EmuCommand),
+}
+
+macro_rules! into_message {
+    ($($t:ident),+) => {$(
+        impl From<$t> for Message {
+            fn from(m: $t) -> Message {
+                Message::$t(m)
+            }
+        }
+    )+};
+}
+into_message!(Samples, Duty, StageStatus, DaemonStatus, EmuCommand);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn enum_tables_match_the_discriminants() {
+        for (i, s) in StageState::ALL.iter().enumerate() {
+            assert_eq!(StageState::TABLE[i], (s.raw(), s.label()));
+            assert_eq!(StageState::from_raw(s.raw()), Some(*s));
+        }
+        for (i, s) in DaemonState::ALL.iter().enumerate() {
+            assert_eq!(DaemonState::TABLE[i], (s.raw(), s.label()));
+            assert_eq!(DaemonState::from_raw(s.raw()), Some(*s));
+        }
+        for (i, s) in EmuFault::ALL.iter().enumerate() {
+            assert_eq!(EmuFault::TABLE[i], (s.raw(), s.label()));
+            assert_eq!(EmuFault::from_raw(s.raw()), Some(*s));
+        }
+        assert_eq!(StageState::from_raw(6), None);
+        assert_eq!(EmuFault::from_raw(9), None);
+    }
+
+    #[test]
+    fn fault_constants_follow_the_name_table() {
+        let all = [
+            Faults::OVERVOLTAGE,
+            Faults::UNDERVOLTAGE,
+            Faults::OVERCURRENT,
+            Faults::GRID_FAULT,
+            Faults::PLL_UNLOCKED,
+            Faults::CAN_TIMEOUT,
+            Faults::E2E_ERRORS,
+            Faults::DEADLINE_OVERRUN,
+            Faults::BUS_OFF,
+            Faults::PWM_WATCHDOG,
+            Faults::EMU_INJECTED,
+            Faults::OVERTEMPERATURE,
+            Faults::INTERNAL,
+        ];
+        for (i, f) in all.iter().enumerate() {
+            assert_eq!(f.bits(), 1 << i);
+            assert_eq!(f.names().collect::<Vec<_>>(), [Faults::NAMES[i]]);
+        }
+        let mut set = Faults::BUS_OFF | Faults::OVERCURRENT;
+        assert!(set.contains(Faults::BUS_OFF));
+        set.remove(Faults::BUS_OFF);
+        assert_eq!(set, Faults::OVERCURRENT);
+        assert_eq!(Faults::from_bits_truncate(0xFFFF).bits(), 0x1FFF);
+    }
+}

@@ -1,0 +1,387 @@
+//! `vsc.dbc` and the Rust layout table describe the same wire format.
+//!
+//! The DBC is parsed with can-dbc (an implementation independent of this
+//! crate) and compared field by field with `vsc_proto::layout`; then frames
+//! made by the codec are decoded with a generic decoder driven only by the
+//! parsed DBC, as cantools or SavvyCAN would, and compared with the values
+//! that went in.
+
+use can_dbc::{
+    AttributeValue, ByteOrder, Comment, Dbc, MessageId, MultiplexIndicator, NumericValue, Signal,
+    ValueType,
+};
+use vsc_proto::layout::{FAULTS_START, MESSAGES, MessageDef};
+use vsc_proto::{
+    CanBase, Counter, DBC, DaemonState, DaemonStatus, Duty, EmuCommand, EmuFault, Faults, Frame,
+    MsgKind, Samples, StageState, StageStatus, encode,
+};
+
+fn parse() -> Dbc {
+    match Dbc::try_from(DBC) {
+        Ok(dbc) => dbc,
+        Err(e) => panic!("vsc.dbc does not parse: {e:?}"),
+    }
+}
+
+fn id_of(def: &MessageDef) -> MessageId {
+    MessageId::Standard(CanBase::DEFAULT.get() + def.id_offset)
+}
+
+fn num(v: &NumericValue) -> f64 {
+    match *v {
+        NumericValue::Uint(u) => u as f64,
+        NumericValue::Int(i) => i as f64,
+        NumericValue::Double(d) => d,
+    }
+}
+
+fn attr_int(dbc: &Dbc, id: MessageId, name: &str) -> i64 {
+    match dbc.resolved_message_attribute(id, name) {
+        Some(AttributeValue::Uint(u)) => *u as i64,
+        Some(AttributeValue::Int(i)) => *i,
+        other => panic!("attribute {name} of {id:?}: {other:?}"),
+    }
+}
+
+#[test]
+fn nodes_are_the_three_parties() {
+    let dbc = parse();
+    let nodes: Vec<&str> = dbc.nodes.iter().map(|n| n.0.as_str()).collect();
+    assert_eq!(nodes, ["VSCD", "STAGE", "RIG"]);
+}
+
+#[test]
+fn every_message_matches_the_layout_table() {
+    let dbc = parse();
+    assert_eq!(dbc.messages.len(), MESSAGES.len());
+    for def in &MESSAGES {
+        let id = id_of(def);
+        let msg = dbc
+            .messages
+            .iter()
+            .find(|m| m.id == id)
+            .unwrap_or_else(|| panic!("{} ({id:?}) missing from the DBC", def.name));
+        assert_eq!(msg.name, def.name);
+        assert_eq!(msg.size, u64::from(def.len), "{} dlc", def.name);
+        assert_eq!(
+            msg.transmitter.as_deref(),
+            Some(def.sender),
+            "{} sender",
+            def.name
+        );
+        assert_eq!(
+            msg.signals.len(),
+            def.signals.len(),
+            "{} signal count",
+            def.name
+        );
+        for s in def.signals {
+            let d = msg
+                .signals
+                .iter()
+                .find(|d| d.name == s.name)
+                .unwrap_or_else(|| panic!("{}.{} missing from the DBC", def.name, s.name));
+            let at = format!("{}.{}", def.name, s.name);
+            assert_eq!(d.start_bit, u64::from(s.start), "{at} start bit");
+            assert_eq!(d.size, u64::from(s.len), "{at} length");
+            assert_eq!(d.byte_order, ByteOrder::LittleEndian, "{at} byte order");
+            let vt = if s.signed {
+                ValueType::Signed
+            } else {
+                ValueType::Unsigned
+            };
+            assert_eq!(d.value_type, vt, "{at} signedness");
+            assert_eq!(d.factor, s.factor, "{at} factor");
+            assert_eq!(d.offset, s.offset, "{at} offset");
+            assert_eq!(num(&d.min), s.min, "{at} min");
+            assert_eq!(num(&d.max), s.max, "{at} max");
+            assert_eq!(d.unit, s.unit, "{at} unit");
+            assert_eq!(d.multiplexer_indicator, MultiplexIndicator::Plain, "{at}");
+            assert_eq!(d.receivers, def.receivers, "{at} receivers");
+        }
+    }
+}
+
+#[test]
+fn e2e_data_ids_offsets_and_cycle_times_match() {
+    let dbc = parse();
+    for def in &MESSAGES {
+        let id = id_of(def);
+        assert_eq!(
+            attr_int(&dbc, id, "E2E_DataID"),
+            i64::from(def.data_id),
+            "{}",
+            def.name
+        );
+        assert_eq!(
+            attr_int(&dbc, id, "VSC_IdOffset"),
+            i64::from(def.id_offset),
+            "{}",
+            def.name
+        );
+        assert_eq!(
+            attr_int(&dbc, id, "VSC_CycleTimeUs"),
+            i64::from(def.cycle_us),
+            "{}",
+            def.name
+        );
+        // The standard attribute is whole milliseconds: only the heartbeats have one.
+        let ms = if def.cycle_us >= 1000 {
+            def.cycle_us / 1000
+        } else {
+            0
+        };
+        assert_eq!(
+            attr_int(&dbc, id, "GenMsgCycleTime"),
+            i64::from(ms),
+            "{}",
+            def.name
+        );
+    }
+    let mut ids: Vec<u16> = MESSAGES.iter().map(|m| m.data_id).collect();
+    ids.sort_unstable();
+    ids.dedup();
+    assert_eq!(ids.len(), MESSAGES.len(), "data IDs must be distinct");
+}
+
+#[test]
+fn value_tables_match_the_enums() {
+    let dbc = parse();
+    for def in &MESSAGES {
+        for s in def.signals {
+            let got = dbc.value_descriptions_for_signal(id_of(def), s.name);
+            let got: Vec<(i64, &str)> = got
+                .unwrap_or_default()
+                .iter()
+                .map(|v| (v.id, v.description.as_str()))
+                .collect();
+            let want: Vec<(i64, &str)> = s.values.iter().map(|&(v, l)| (i64::from(v), l)).collect();
+            assert_eq!(got, want, "{}.{} VAL_", def.name, s.name);
+        }
+    }
+    // And the layout's tables are the enums' (so all three agree).
+    assert_eq!(
+        MsgKind::StageStatus.def().signal("state").map(|s| s.values),
+        Some(StageState::TABLE)
+    );
+    assert_eq!(
+        MsgKind::DaemonStatus
+            .def()
+            .signal("state")
+            .map(|s| s.values),
+        Some(DaemonState::TABLE)
+    );
+    assert_eq!(
+        MsgKind::EmuCommand
+            .def()
+            .signal("fault_sel")
+            .map(|s| s.values),
+        Some(EmuFault::TABLE)
+    );
+}
+
+#[test]
+fn fault_bits_are_named_in_bit_order_in_both_status_messages() {
+    let dbc = parse();
+    for kind in [MsgKind::StageStatus, MsgKind::DaemonStatus] {
+        let def = kind.def();
+        for (i, name) in Faults::NAMES.iter().enumerate() {
+            let s = dbc
+                .signal_by_name(id_of(def), name)
+                .unwrap_or_else(|| panic!("{kind}.{name}"));
+            assert_eq!(s.start_bit, u64::from(FAULTS_START) + i as u64);
+            assert_eq!(s.size, 1);
+        }
+    }
+}
+
+#[test]
+fn every_message_and_signal_is_commented() {
+    let dbc = parse();
+    for def in &MESSAGES {
+        let id = id_of(def);
+        let c = dbc.message_comment(id).unwrap_or_default();
+        assert!(c.len() > 10, "{} has no comment", def.name);
+        for s in def.signals {
+            let c = dbc.signal_comment(id, s.name).unwrap_or_default();
+            assert!(c.len() > 10, "{}.{} has no comment", def.name, s.name);
+        }
+    }
+    for node in ["VSCD", "STAGE", "RIG"] {
+        assert!(
+            dbc.comments
+                .iter()
+                .any(|c| matches!(c, Comment::Node { name, .. } if name == node)),
+            "node {node} has no comment"
+        );
+    }
+}
+
+/// Decodes one signal from the parsed DBC's description alone.
+fn dbc_decode(sig: &Signal, frame: &Frame) -> f64 {
+    assert_eq!(sig.byte_order, ByteOrder::LittleEndian);
+    let word = u64::from_le_bytes(frame.data);
+    let mask = if sig.size == 64 {
+        u64::MAX
+    } else {
+        (1u64 << sig.size) - 1
+    };
+    let bits = (word >> sig.start_bit) & mask;
+    let raw = if sig.value_type == ValueType::Signed && bits >> (sig.size - 1) == 1 {
+        bits as i64 - (1i64 << sig.size)
+    } else {
+        bits as i64
+    };
+    raw as f64 * sig.factor + sig.offset
+}
+
+fn check_against_dbc(dbc: &Dbc, frame: &Frame, want: &[(&str, f64)]) {
+    let msg = dbc
+        .messages
+        .iter()
+        .find(|m| m.id == MessageId::Standard(frame.id))
+        .unwrap_or_else(|| panic!("id {:#x} not in DBC", frame.id));
+    // Every signal of the message is checked, none forgotten.
+    let mut named: Vec<&str> = want.iter().map(|(n, _)| *n).collect();
+    named.sort_unstable();
+    let mut all: Vec<&str> = msg.signals.iter().map(|s| s.name.as_str()).collect();
+    all.sort_unstable();
+    assert_eq!(
+        named, all,
+        "{}: expected values must cover every signal",
+        msg.name
+    );
+    for (name, value) in want {
+        let sig = msg
+            .signals
+            .iter()
+            .find(|s| s.name == *name)
+            .expect("listed above");
+        let got = dbc_decode(sig, frame);
+        assert!(
+            (got - value).abs() <= sig.factor / 2.0 + 1e-12,
+            "{}.{name}: DBC decodes {got}, codec was given {value}",
+            msg.name
+        );
+    }
+}
+
+fn crc_of(f: &Frame) -> f64 {
+    f64::from(f.data[0])
+}
+
+#[test]
+fn dbc_driven_decoder_reads_what_the_codec_wrote() {
+    let dbc = parse();
+    let base = CanBase::DEFAULT;
+
+    let s = Samples {
+        v_s: -311.13,
+        i_s: 12.345,
+        v_o: 401.97,
+        pwm_active: true,
+        stage_fault: true,
+    };
+    let f = encode(&s, Counter::new(11).expect("valid"), base).frame;
+    check_against_dbc(
+        &dbc,
+        &f,
+        &[
+            ("crc", crc_of(&f)),
+            ("counter", 11.0),
+            ("pwm_active", 1.0),
+            ("stage_fault", 1.0),
+            ("v_s", s.v_s),
+            ("i_s", s.i_s),
+            ("v_o", s.v_o),
+        ],
+    );
+
+    let d = Duty {
+        modulation: -0.61803,
+        pwm_enable: true,
+        sample_counter: Counter::new(13).expect("valid"),
+    };
+    let f = encode(&d, Counter::new(2).expect("valid"), base).frame;
+    check_against_dbc(
+        &dbc,
+        &f,
+        &[
+            ("crc", crc_of(&f)),
+            ("counter", 2.0),
+            ("sample_counter", 13.0),
+            ("modulation", d.modulation),
+            ("pwm_enable", 1.0),
+        ],
+    );
+
+    let faults = Faults::OVERCURRENT | Faults::BUS_OFF | Faults::INTERNAL;
+    let st = StageStatus {
+        state: StageState::Precharge,
+        faults,
+        duty_rx_errors: 4321,
+        stale_duty: 65535,
+    };
+    let f = encode(&st, Counter::new(14).expect("valid"), base).frame;
+    let mut want = vec![
+        ("crc", crc_of(&f)),
+        ("counter", 14.0),
+        ("state", 2.0),
+        ("duty_rx_errors", 4321.0),
+        ("stale_duty", 65535.0),
+    ];
+    let fault_values: Vec<(&str, f64)> = Faults::NAMES
+        .iter()
+        .enumerate()
+        .map(|(i, n)| (*n, f64::from((faults.bits() >> i) & 1)))
+        .collect();
+    want.extend(fault_values.iter().copied());
+    check_against_dbc(&dbc, &f, &want);
+
+    let faults = Faults::PLL_UNLOCKED | Faults::DEADLINE_OVERRUN;
+    let ds = DaemonStatus {
+        state: DaemonState::Syncing,
+        faults,
+        sample_rx_errors: 7,
+        deadline_misses: 300,
+    };
+    let f = encode(&ds, Counter::ZERO, base).frame;
+    let mut want = vec![
+        ("crc", crc_of(&f)),
+        ("counter", 0.0),
+        ("state", 2.0),
+        ("sample_rx_errors", 7.0),
+        ("deadline_misses", 300.0),
+    ];
+    let fault_values: Vec<(&str, f64)> = Faults::NAMES
+        .iter()
+        .enumerate()
+        .map(|(i, n)| (*n, f64::from((faults.bits() >> i) & 1)))
+        .collect();
+    want.extend(fault_values.iter().copied());
+    check_against_dbc(&dbc, &f, &want);
+
+    let e = EmuCommand {
+        load_connect: true,
+        load_resistance: 166.67,
+        grid_sag: 0.3,
+        freq_step: -1.25,
+        fault: EmuFault::CorruptCrc,
+        fault_param: 5,
+    };
+    let f = encode(&e, Counter::new(5).expect("valid"), base).frame;
+    check_against_dbc(
+        &dbc,
+        &f,
+        &[
+            ("crc", crc_of(&f)),
+            ("counter", 5.0),
+            ("fault_sel", 2.0),
+            ("load_resistance", 166.67),
+            ("load_connect", 1.0),
+            ("grid_sag", 0.3),
+            ("freq_step", -1.25),
+            ("fault_param", 5.0),
+        ],
+    );
+}

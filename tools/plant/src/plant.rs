@@ -1,0 +1,561 @@
+//! The emulated power stage: grid, line reactor, full bridge, DC bus, load.
+//!
+//! State equations (rectifier convention, `i_s > 0` = power from the grid):
+//!
+//! ```text
+//! Ls di_s/dt = v_s - Rs i_s - q v_o        Co dv_o/dt = q i_s - i_load(v_o)
+//! ```
+//!
+//! with the bridge's switching function `q`:
+//! - PWM enabled, [`Fidelity::Switched`]: unipolar PWM, leg A compares `m`
+//!   and leg B `-m` with a symmetric triangular carrier at `f_sw` whose peaks
+//!   are at `t = k / f_sw` and valleys half-way between. Then `q = sign(m)`
+//!   while `|carrier| < |m|` and 0 otherwise: in every half carrier period
+//!   (sampling period `Ts = 1/(2 f_sw)`) one pulse of width `|m| Ts` centred on
+//!   the half period, so the ripple is at `2 f_sw` and the samples taken at
+//!   the carrier peaks and valleys (the half-period boundaries) see the
+//!   ripple-free current. The pulse edges `Ts (1 -+ |m|)/2` are computed in
+//!   closed form and the ODE is integrated between them.
+//! - PWM enabled, [`Fidelity::Averaged`]: `q = m`.
+//! - PWM disabled (either fidelity): a diode bridge. `q = sign(i_s)` while
+//!   current flows; a conduction interval starts when `|v_s|` exceeds `v_o`
+//!   (located by linear interpolation inside the substep) and ends when
+//!   `i_s` returns to zero (located by Illinois regula falsi and clamped to
+//!   exactly 0). Between intervals `i_s = 0` (discontinuous conduction).
+//!
+//! Integration: classical RK4 on `(i_s, v_o)` plus the three energy
+//! integrals (`int v_s i_s`, `int Rs i_s^2`, `int v_o i_load`), so the energy
+//! balance holds to the integrator's truncation error. Substeps never cross
+//! a switching instant, an event or a commutation; their length is at most
+//! `max_substep_s` and at most 0.1 of the shortest time constant of the
+//! circuit (`Ls/Rs`, `sqrt(Ls Co)`, `R_load Co`).
+//!
+//! Time is kept as (half carrier periods, offset in the half period), so the
+//! sampling instants stay exact multiples of `Ts` however long the run.
+//! Nothing in [`Plant::step`] allocates, locks or performs I/O.
+
+use vsc_control::{Duty, Samples};
+
+use crate::error::{PlantError, require};
+use crate::grid::Grid;
+use crate::load::{Load, LoadModel};
+use crate::params::{Fidelity, PlantParams};
+use crate::schedule::{Event, Schedule};
+
+/// Relative tolerance (of a sampling period) for time boundaries.
+const TIME_EPS_REL: f64 = 1e-9;
+/// Fraction of the shortest circuit time constant one substep may span.
+const STIFFNESS_FRACTION: f64 = 0.1;
+/// |i_s| \[A\] at which a diode turn-off is considered located.
+const TURN_OFF_TOL_A: f64 = 1e-10;
+
+/// Energy bookkeeping since construction \[J\]. With ideal switches the
+/// bridge is lossless, so `grid_j = resistive_j + load_j + (inductor_j +
+/// capacitor_j - initial_stored_j)` up to integration error.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct EnergyAccount {
+    /// `int v_s i_s dt`: energy taken from the grid.
+    pub grid_j: f64,
+    /// `int Rs i_s^2 dt`: loss in the line resistance.
+    pub resistive_j: f64,
+    /// `int v_o i_load dt`: energy delivered to the load.
+    pub load_j: f64,
+    /// `Ls i_s^2 / 2` now.
+    pub inductor_j: f64,
+    /// `Co v_o^2 / 2` now.
+    pub capacitor_j: f64,
+    /// `Ls i_s^2 / 2 + Co v_o^2 / 2` at construction.
+    pub initial_stored_j: f64,
+}
+
+impl EnergyAccount {
+    /// Grid energy not accounted for by losses, load and stored energy \[J\].
+    pub fn residual_j(&self) -> f64 {
+        self.grid_j
+            - self.resistive_j
+            - self.load_j
+            - (self.inductor_j + self.capacitor_j - self.initial_stored_j)
+    }
+}
+
+/// Ground truth of the plant at the present instant.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlantState {
+    /// Plant time \[s\].
+    pub t_s: f64,
+    /// Grid fundamental phase in [0, 2 pi) \[rad\]; `v_s` peaks at 0.
+    pub theta_rad: f64,
+    /// Present grid frequency \[Hz\].
+    pub f_hz: f64,
+    /// Present grid amplitude factor (1 = nominal).
+    pub grid_scale: f64,
+    /// Grid voltage \[V\].
+    pub v_s: f64,
+    /// Line current \[A\].
+    pub i_s: f64,
+    /// DC-bus voltage \[V\].
+    pub v_o: f64,
+    /// Present load.
+    pub load: Load,
+    /// Energy counters.
+    pub energy: EnergyAccount,
+}
+
+/// What drives the bridge during one segment.
+#[derive(Clone, Copy, Debug)]
+enum Bridge {
+    /// Switches active: `v_b = q v_o`.
+    Q(f64),
+    /// PWM off: diodes only.
+    Diode,
+}
+
+/// The integrated state.
+#[derive(Clone, Copy, Debug)]
+struct X {
+    i: f64,
+    v: f64,
+    eg: f64,
+    er: f64,
+    el: f64,
+}
+
+/// The emulated power stage. See the module documentation for the model.
+#[derive(Clone, Debug)]
+pub struct Plant {
+    params: PlantParams,
+    rs: f64,
+    inv_ls: f64,
+    inv_co: f64,
+    ts: f64,
+    eps_t: f64,
+    inv_h_max: f64,
+    load: Load,
+    load_model: LoadModel,
+    grid: Grid,
+    x: X,
+    vs: f64,
+    initial_stored_j: f64,
+    half_periods: u64,
+    tau: f64,
+    schedule: Vec<(f64, Event)>,
+    next_event: usize,
+}
+
+impl Plant {
+    /// A plant at t = 0 with `i_s = 0`, `v_o = vo0` (in [0, 2000] V), the
+    /// given load, and `schedule` to be applied as plant time passes
+    /// (entries at t = 0 are applied here).
+    pub fn new(
+        p: &PlantParams,
+        vo0: f64,
+        load: Load,
+        schedule: Schedule,
+    ) -> Result<Plant, PlantError> {
+        p.validate()?;
+        load.validate()?;
+        require((0.0..=2000.0).contains(&vo0), "vo0", vo0, "[0, 2000] V")?;
+        let grid = Grid::new(&p.grid);
+        let ts = p.sampling_period_s();
+        let mut plant = Plant {
+            params: *p,
+            rs: p.rs_ohm,
+            inv_ls: 1.0 / p.ls_h,
+            inv_co: 1.0 / p.co_f,
+            ts,
+            eps_t: TIME_EPS_REL * ts,
+            inv_h_max: 1.0 / p.max_substep_s,
+            load,
+            load_model: load.into(),
+            vs: grid.v_now(),
+            grid,
+            x: X {
+                i: 0.0,
+                v: vo0,
+                eg: 0.0,
+                er: 0.0,
+                el: 0.0,
+            },
+            initial_stored_j: 0.5 * p.co_f * vo0 * vo0,
+            half_periods: 0,
+            tau: 0.0,
+            schedule: schedule.entries().to_vec(),
+            next_event: 0,
+        };
+        plant.update_h_max();
+        plant.apply_due();
+        Ok(plant)
+    }
+
+    /// The parameters the plant was built with.
+    pub fn params(&self) -> &PlantParams {
+        &self.params
+    }
+
+    /// Plant time \[s\].
+    pub fn time(&self) -> f64 {
+        self.half_periods as f64 * self.ts + self.tau
+    }
+
+    /// Offset of the present instant from the last carrier peak or valley
+    /// \[s\]; 0 at a sampling instant.
+    pub fn carrier_offset_s(&self) -> f64 {
+        self.tau
+    }
+
+    /// The measurements at the present instant (what the ADCs would read).
+    pub fn sample(&self) -> Samples {
+        Samples {
+            v_s: self.vs,
+            i_s: self.x.i,
+            v_o: self.x.v,
+        }
+    }
+
+    /// The load connected now.
+    pub fn load(&self) -> Load {
+        self.load
+    }
+
+    /// Ground-truth state.
+    pub fn state(&self) -> PlantState {
+        PlantState {
+            t_s: self.time(),
+            theta_rad: self.grid.theta(),
+            f_hz: self.grid.f_hz(),
+            grid_scale: self.grid.scale(),
+            v_s: self.vs,
+            i_s: self.x.i,
+            v_o: self.x.v,
+            load: self.load,
+            energy: EnergyAccount {
+                grid_j: self.x.eg,
+                resistive_j: self.x.er,
+                load_j: self.x.el,
+                inductor_j: 0.5 * self.params.ls_h * self.x.i * self.x.i,
+                capacitor_j: 0.5 * self.params.co_f * self.x.v * self.x.v,
+                initial_stored_j: self.initial_stored_j,
+            },
+        }
+    }
+
+    /// Applies a command now (the emulator's immediate commands); the
+    /// event is validated first and the plant is unchanged on error.
+    pub fn apply(&mut self, ev: Event) -> Result<(), PlantError> {
+        ev.validate()?;
+        self.apply_valid(ev);
+        Ok(())
+    }
+
+    /// Advances the plant by `dt` \[s\] with `duty` held.
+    ///
+    /// Normally `dt` is the sampling period `1/(2 f_sw)` and the plant sits
+    /// at a carrier peak or valley before and after, which makes the switched
+    /// model regular-sampled, double-update PWM; other `dt` are accepted and
+    /// then `duty.m` is simply compared with the carrier over `[t, t + dt)`.
+    /// The duty acts from the present instant: a controller's computation
+    /// delay is the caller's to model (hold the duty back one step).
+    /// `m` is clamped to [-1, 1] (non-finite `m` counts as 0); when
+    /// `duty.enable` is false `m` is ignored and the bridge is a diode
+    /// rectifier. Scheduled events due inside the step are applied at their
+    /// exact time. A `dt` that is not finite and positive, or shorter than
+    /// the 1e-9-of-a-sampling-period time tolerance, does nothing.
+    pub fn step(&mut self, duty: Duty, dt: f64) {
+        if !(dt.is_finite() && dt > 0.0) {
+            return;
+        }
+        let m = if duty.m.is_finite() {
+            duty.m.clamp(-1.0, 1.0)
+        } else {
+            0.0
+        };
+        self.apply_due();
+        let mut left = dt;
+        while left > self.eps_t {
+            let (bridge, seg_end) = self.segment(duty.enable, m);
+            let mut h = seg_end - self.tau;
+            let mut end_tau = seg_end;
+            if h > left {
+                h = left;
+                end_tau = self.tau + left;
+            }
+            if let Some(&(te, _)) = self.schedule.get(self.next_event) {
+                // apply_due left only events later than now + eps_t.
+                let to_event = te - self.time();
+                if to_event < h {
+                    h = to_event;
+                    end_tau = self.tau + to_event;
+                }
+            }
+            self.integrate(h, bridge);
+            self.tau = end_tau;
+            left -= h;
+            if self.tau >= self.ts - self.eps_t {
+                self.tau = 0.0;
+                self.half_periods += 1;
+            }
+            self.apply_due();
+        }
+    }
+
+    /// The bridge state at the present carrier offset and where it ends
+    /// (as an offset within the half carrier period).
+    #[inline]
+    fn segment(&self, enable: bool, m: f64) -> (Bridge, f64) {
+        if !enable {
+            return (Bridge::Diode, self.ts);
+        }
+        match self.params.fidelity {
+            Fidelity::Averaged => (Bridge::Q(m), self.ts),
+            Fidelity::Switched => {
+                if m == 0.0 {
+                    return (Bridge::Q(0.0), self.ts);
+                }
+                let a = m.abs();
+                let p0 = 0.5 * self.ts * (1.0 - a);
+                let p1 = 0.5 * self.ts * (1.0 + a);
+                if self.tau < p0 - self.eps_t {
+                    (Bridge::Q(0.0), p0)
+                } else if self.tau < p1 - self.eps_t {
+                    (Bridge::Q(m.signum()), p1)
+                } else {
+                    (Bridge::Q(0.0), self.ts)
+                }
+            }
+        }
+    }
+
+    fn apply_due(&mut self) {
+        while let Some(&(te, ev)) = self.schedule.get(self.next_event) {
+            if te > self.time() + self.eps_t {
+                break;
+            }
+            self.apply_valid(ev);
+            self.next_event += 1;
+        }
+    }
+
+    fn apply_valid(&mut self, ev: Event) {
+        match ev {
+            Event::SetLoad(load) => {
+                self.load = load;
+                self.load_model = load.into();
+                self.update_h_max();
+            }
+            Event::GridScale(k) => {
+                self.grid.set_scale(k);
+                self.vs = self.grid.v_now();
+            }
+            Event::GridFreq(f) => {
+                self.grid.set_f_hz(f);
+                self.vs = self.grid.v_now();
+            }
+        }
+    }
+
+    fn update_h_max(&mut self) {
+        let p = &self.params;
+        let mut tc = (p.ls_h * p.co_f).sqrt();
+        if p.rs_ohm > 0.0 {
+            tc = tc.min(p.ls_h / p.rs_ohm);
+        }
+        tc = tc.min(self.load.min_incremental_ohm() * p.co_f);
+        self.inv_h_max = 1.0 / p.max_substep_s.min(STIFFNESS_FRACTION * tc);
+    }
+
+    /// Integrates one segment of constant bridge configuration.
+    #[inline]
+    fn integrate(&mut self, h: f64, bridge: Bridge) {
+        // The margin keeps an h that is a whole multiple of h_max from
+        // rounding up to one more substep.
+        let n = ((h * self.inv_h_max) * (1.0 - 1e-12)).ceil().max(1.0);
+        let hs = if n == 1.0 { h } else { h / n };
+        for _ in 0..(n as u64) {
+            match bridge {
+                Bridge::Q(q) => self.substep_q(hs, q),
+                Bridge::Diode => self.substep_diode(hs),
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn substep_q(&mut self, h: f64, q: f64) {
+        self.grid.prepare(h);
+        let (vs1, vs2) = self.grid.v_ahead_cached();
+        self.x = self.rk4(h, q, self.vs, vs1, vs2);
+        self.grid.advance_cached(h);
+        self.vs = vs2;
+    }
+
+    fn substep_diode(&mut self, h: f64) {
+        let i0 = self.x.i;
+        let s = if i0 > 0.0 {
+            1.0
+        } else if i0 < 0.0 {
+            -1.0
+        } else if self.vs.abs() > self.x.v {
+            self.vs.signum()
+        } else {
+            0.0
+        };
+        self.grid.prepare(h);
+        let (vs1, vs2) = self.grid.v_ahead_cached();
+        if s == 0.0 {
+            let x = self.rk4_blocked(h);
+            let g0 = self.vs.abs() - self.x.v;
+            let g1 = vs2.abs() - x.v;
+            if g1 > 0.0 {
+                // Conduction starts inside: split at the linearly
+                // interpolated instant where |v_s| reaches v_o.
+                let t_on = (h * (-g0) / (g1 - g0)).clamp(0.0, h);
+                self.blocked_uncached(t_on);
+                self.conduct_uncached(h - t_on);
+                return;
+            }
+            self.x = x;
+            self.grid.advance_cached(h);
+            self.vs = vs2;
+            return;
+        }
+        let x = self.rk4(h, s, self.vs, vs1, vs2);
+        if s * x.i > 0.0 {
+            self.x = x;
+            self.grid.advance_cached(h);
+            self.vs = vs2;
+        } else if i0 == 0.0 {
+            // A conduction too brief to resolve within one substep.
+            self.x = self.rk4_blocked(h);
+            self.grid.advance_cached(h);
+            self.vs = vs2;
+        } else {
+            self.turn_off(h, s, x.i);
+        }
+    }
+
+    /// Conducting substep of length `h` whose end current has the wrong
+    /// sign: integrate to the zero crossing, clamp, stay blocked after.
+    fn turn_off(&mut self, h: f64, s: f64, i_end: f64) {
+        let (mut a, mut fa, mut b, mut fb) = (0.0, self.x.i, h, i_end);
+        let mut side = 0i8;
+        let mut t_off = h;
+        let mut best = None;
+        for _ in 0..60 {
+            let c = ((a * fb - b * fa) / (fb - fa)).clamp(a, b);
+            let r = self.grid.rotations(c);
+            let (vs1, vs2) = self.grid.v_ahead(&r);
+            let x = self.rk4(c, s, self.vs, vs1, vs2);
+            t_off = c;
+            best = Some((x, r, vs2));
+            if x.i.abs() <= TURN_OFF_TOL_A || b - a <= self.eps_t * 1e-3 {
+                break;
+            }
+            if x.i * fb > 0.0 {
+                b = c;
+                fb = x.i;
+                if side == -1 {
+                    fa *= 0.5;
+                }
+                side = -1;
+            } else {
+                a = c;
+                fa = x.i;
+                if side == 1 {
+                    fb *= 0.5;
+                }
+                side = 1;
+            }
+        }
+        if let Some((x, r, vs2)) = best {
+            self.x = X { i: 0.0, ..x };
+            self.grid.advance(t_off, &r);
+            self.vs = vs2;
+        }
+        self.blocked_uncached(h - t_off);
+    }
+
+    fn blocked_uncached(&mut self, h: f64) {
+        if h <= 0.0 {
+            return;
+        }
+        let r = self.grid.rotations(h);
+        let (_, vs2) = self.grid.v_ahead(&r);
+        self.x = self.rk4_blocked(h);
+        self.grid.advance(h, &r);
+        self.vs = vs2;
+    }
+
+    /// Conducting from i_s = 0 in the direction of v_s, for `h`.
+    fn conduct_uncached(&mut self, h: f64) {
+        if h <= 0.0 {
+            return;
+        }
+        let s = self.vs.signum();
+        let r = self.grid.rotations(h);
+        let (vs1, vs2) = self.grid.v_ahead(&r);
+        let x = self.rk4(h, s, self.vs, vs1, vs2);
+        // If even this fails to build current in the direction of v_s the
+        // interval was too short to matter: stay blocked.
+        self.x = if s * x.i > 0.0 {
+            x
+        } else {
+            self.rk4_blocked(h)
+        };
+        self.grid.advance(h, &r);
+        self.vs = vs2;
+    }
+
+    /// One RK4 step with the bridge at `q` and the grid at `vs0`, `vs1`,
+    /// `vs2` at the start, middle and end of the substep.
+    #[inline(always)]
+    fn rk4(&self, h: f64, q: f64, vs0: f64, vs1: f64, vs2: f64) -> X {
+        let (rs, inv_ls, inv_co, load) = (self.rs, self.inv_ls, self.inv_co, self.load_model);
+        let f = |i: f64, v: f64, vs: f64| {
+            let il = load.current(v);
+            (
+                (vs - rs * i - q * v) * inv_ls,
+                (q * i - il) * inv_co,
+                vs * i,
+                rs * i * i,
+                v * il,
+            )
+        };
+        let x = self.x;
+        let hh = 0.5 * h;
+        let k1 = f(x.i, x.v, vs0);
+        let k2 = f(x.i + hh * k1.0, x.v + hh * k1.1, vs1);
+        let k3 = f(x.i + hh * k2.0, x.v + hh * k2.1, vs1);
+        let k4 = f(x.i + h * k3.0, x.v + h * k3.1, vs2);
+        let h6 = h * (1.0 / 6.0);
+        X {
+            i: x.i + h6 * (k1.0 + 2.0 * (k2.0 + k3.0) + k4.0),
+            v: x.v + h6 * (k1.1 + 2.0 * (k2.1 + k3.1) + k4.1),
+            eg: x.eg + h6 * (k1.2 + 2.0 * (k2.2 + k3.2) + k4.2),
+            er: x.er + h6 * (k1.3 + 2.0 * (k2.3 + k3.3) + k4.3),
+            el: x.el + h6 * (k1.4 + 2.0 * (k2.4 + k3.4) + k4.4),
+        }
+    }
+
+    /// One RK4 step with the diodes blocking (i_s = 0): only the load
+    /// discharges the bus.
+    #[inline]
+    fn rk4_blocked(&self, h: f64) -> X {
+        let (inv_co, load) = (self.inv_co, self.load_model);
+        let f = |v: f64| {
+            let il = load.current(v);
+            (-il * inv_co, v * il)
+        };
+        let x = self.x;
+        let hh = 0.5 * h;
+        let k1 = f(x.v);
+        let k2 = f(x.v + hh * k1.0);
+        let k3 = f(x.v + hh * k2.0);
+        let k4 = f(x.v + h * k3.0);
+        let h6 = h * (1.0 / 6.0);
+        X {
+            i: 0.0,
+            v: x.v + h6 * (k1.0 + 2.0 * (k2.0 + k3.0) + k4.0),
+            el: x.el + h6 * (k1.1 + 2.0 * (k2.1 + k3.1) + k4.1),
+            ..x
+        }
+    }
+}

@@ -1,0 +1,22 @@
+//! vsc-sim: the software-in-the-loop simulation of vsc-hil.
+//!
+//! The same [`vsc_control::Controller`] the daemon runs is stepped at the
+//! paper's rates (sampling and current loop 20 kHz, DC-bus loop 4 kHz) against
+//! the [`vsc_plant::Plant`], with the one-period transport delay of the real
+//! rig: the duty computed from the samples of period k is applied by the power
+//! stage during period k + 1.
+//!
+//! - [`runner`]: steps a validated [`vsc_config::SimConfig`] scenario and
+//!   records the waveforms;
+//! - [`metrics`]: the run's figures (bus-voltage deviation and settling on the
+//!   half-cycle moving average, line-current harmonics by FFT over whole grid
+//!   cycles, mean i_p,ref, ripple) — pure functions on recorded samples, reused
+//!   by the daemon's summary and the log tools.
+//! - [`scenarios`]: variants of the design examples (Table 6).
+
+pub mod metrics;
+pub mod runner;
+pub mod scenarios;
+
+pub use metrics::{Harmonics, StepMetrics};
+pub use runner::{SimError, SimReport, Waveforms, run};

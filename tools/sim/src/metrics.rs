@@ -1,0 +1,213 @@
+//! Figures of a run, computed from uniformly sampled waveforms.
+//!
+//! Definitions (the README's reproduction tables use exactly these):
+//! - the bus voltage is judged on its trailing moving average over half a grid
+//!   cycle (10 ms at 50 Hz), which removes the double-line-frequency ripple the
+//!   way the paper's average V_o does;
+//! - deviation of a load step = max |avg(v_o) - Vo_ref| from the step until
+//!   the next load step (or the end);
+//! - settling time = from the step until the average last leaves
+//!   Vo_ref +- `band` (0.5 %); `None` if it is still outside at the window's end;
+//! - harmonics: the DFT (rustfft) of the line current over a whole number of
+//!   grid cycles, so every harmonic falls on a bin; %I_h = 100 |I_h| / |I_1|,
+//!   THD over orders 2..=40.
+
+use rustfft::FftPlanner;
+use rustfft::num_complex::Complex;
+use serde::Serialize;
+
+/// Trailing moving average over `window` samples (shorter at the start).
+pub fn moving_average(x: &[f64], window: usize) -> Vec<f64> {
+    let w = window.max(1);
+    let mut out = Vec::with_capacity(x.len());
+    let mut acc = 0.0;
+    for (i, &v) in x.iter().enumerate() {
+        acc += v;
+        if i >= w {
+            acc -= x[i - w];
+        }
+        out.push(acc / (i + 1).min(w) as f64);
+    }
+    out
+}
+
+/// Deviation and settling of the averaged bus voltage after one load step.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct StepMetrics {
+    /// Time of the step \[s\].
+    pub t_s: f64,
+    /// max |avg(v_o) - Vo_ref| after the step \[V\].
+    pub deviation_v: f64,
+    /// Signed extreme of avg(v_o) - Vo_ref \[V\] (positive: overshoot).
+    pub extreme_v: f64,
+    /// Time from the step until avg(v_o) stays within the band \[s\].
+    pub settling_s: Option<f64>,
+}
+
+/// Measure one load step on the averaged bus voltage `avg`, sampled every
+/// `dt`, between sample indices `from` (the step) and `to` (exclusive).
+pub fn step_metrics(
+    avg: &[f64],
+    dt: f64,
+    from: usize,
+    to: usize,
+    vo_ref: f64,
+    band_fraction: f64,
+) -> StepMetrics {
+    let to = to.min(avg.len());
+    let band = band_fraction * vo_ref;
+    let mut extreme = 0.0_f64;
+    let mut last_out: Option<usize> = None;
+    for (i, &v) in avg.iter().enumerate().take(to).skip(from) {
+        let e = v - vo_ref;
+        if e.abs() > extreme.abs() {
+            extreme = e;
+        }
+        if e.abs() > band {
+            last_out = Some(i);
+        }
+    }
+    let settling_s = match last_out {
+        None => Some(0.0),
+        Some(i) if i + 1 >= to => None,
+        Some(i) => Some((i + 1 - from) as f64 * dt),
+    };
+    StepMetrics {
+        t_s: from as f64 * dt,
+        deviation_v: extreme.abs(),
+        extreme_v: extreme,
+        settling_s,
+    }
+}
+
+/// Harmonic content of a periodic signal.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Harmonics {
+    /// Peak amplitude of the fundamental.
+    pub fundamental_peak: f64,
+    /// Phase of the fundamental (cosine reference at the window start) \[rad\].
+    pub fundamental_phase: f64,
+    /// %I_h for h = 0..=40 (index = order; index 1 is 100).
+    pub percent: Vec<f64>,
+    /// THD over orders 2..=40 \[%\].
+    pub thd_percent: f64,
+}
+
+impl Harmonics {
+    /// Highest order reported.
+    pub const MAX_ORDER: usize = 40;
+
+    /// %I_h of one order (0 if above [`Self::MAX_ORDER`]).
+    pub fn pct(&self, order: usize) -> f64 {
+        self.percent.get(order).copied().unwrap_or(0.0)
+    }
+}
+
+/// Harmonics of `x`, which must hold exactly `cycles` fundamental periods.
+pub fn harmonics(x: &[f64], cycles: usize) -> Harmonics {
+    let n = x.len();
+    let cycles = cycles.max(1);
+    let mut buf: Vec<Complex<f64>> = x.iter().map(|&v| Complex::new(v, 0.0)).collect();
+    if n > 0 {
+        FftPlanner::new().plan_fft_forward(n).process(&mut buf);
+    }
+    let amp = |order: usize| -> Complex<f64> {
+        let k = order * cycles;
+        if n == 0 || k >= n / 2 {
+            Complex::new(0.0, 0.0)
+        } else {
+            buf[k] * (2.0 / n as f64)
+        }
+    };
+    let f1 = amp(1);
+    let a1 = f1.norm();
+    let mut percent = Vec::with_capacity(Harmonics::MAX_ORDER + 1);
+    let mut sq = 0.0;
+    for h in 0..=Harmonics::MAX_ORDER {
+        let p = if a1 > 0.0 {
+            100.0 * amp(h).norm() / a1
+        } else {
+            0.0
+        };
+        if h >= 2 {
+            sq += p * p;
+        }
+        percent.push(p);
+    }
+    Harmonics {
+        fundamental_peak: a1,
+        fundamental_phase: f1.arg(),
+        percent,
+        thd_percent: sq.sqrt(),
+    }
+}
+
+/// Mean of a slice (0 if empty).
+pub fn mean(x: &[f64]) -> f64 {
+    if x.is_empty() {
+        0.0
+    } else {
+        x.iter().sum::<f64>() / x.len() as f64
+    }
+}
+
+/// Peak-to-peak of a slice (0 if empty).
+pub fn peak_to_peak(x: &[f64]) -> f64 {
+    let (lo, hi) = x
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        });
+    if x.is_empty() { 0.0 } else { hi - lo }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn harmonics_of_a_known_signal() {
+        // 10 cycles of 400 samples: 5 A fundamental, 2 % third, 0.5 % fifth.
+        let n = 4000;
+        let x: Vec<f64> = (0..n)
+            .map(|i| {
+                let th = core::f64::consts::TAU * i as f64 / 400.0;
+                5.0 * (th + 0.3).cos() + 0.1 * (3.0 * th).cos() + 0.025 * (5.0 * th - 1.0).sin()
+            })
+            .collect();
+        let h = harmonics(&x, 10);
+        assert!((h.fundamental_peak - 5.0).abs() < 1e-9);
+        assert!((h.fundamental_phase - 0.3).abs() < 1e-9);
+        assert!((h.pct(3) - 2.0).abs() < 1e-9);
+        assert!((h.pct(5) - 0.5).abs() < 1e-9);
+        assert!(h.pct(7) < 1e-9);
+        assert!((h.thd_percent - (2.0f64.powi(2) + 0.5f64.powi(2)).sqrt()).abs() < 1e-9);
+    }
+
+    #[test]
+    fn moving_average_removes_the_ripple_it_spans() {
+        // 100 Hz ripple sampled at 20 kHz: a 200-sample window spans one period.
+        let x: Vec<f64> = (0..2000)
+            .map(|i| 400.0 + 3.0 * (core::f64::consts::TAU * 100.0 * i as f64 / 20_000.0).sin())
+            .collect();
+        let a = moving_average(&x, 200);
+        for v in &a[200..] {
+            assert!((v - 400.0).abs() < 1e-9, "{v}");
+        }
+    }
+
+    #[test]
+    fn settling_of_a_decaying_error() {
+        // e(t) = 10 exp(-t/0.1): leaves the 2 V band at t = 0.1 ln 5 = 0.1609 s.
+        let dt = 1e-4;
+        let avg: Vec<f64> = (0..10_000)
+            .map(|i| 400.0 + 10.0 * (-(i as f64) * dt / 0.1).exp())
+            .collect();
+        let m = step_metrics(&avg, dt, 0, avg.len(), 400.0, 0.005);
+        assert!((m.deviation_v - 10.0).abs() < 1e-9);
+        assert!((m.settling_s.unwrap() - 0.1 * 5f64.ln()).abs() < 2e-4);
+        // A window that ends outside the band never settled.
+        let m = step_metrics(&avg, dt, 0, 1000, 400.0, 0.005);
+        assert_eq!(m.settling_s, None);
+    }
+}

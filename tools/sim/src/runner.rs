@@ -1,0 +1,282 @@
+//! Steps a scenario: controller against plant at the sampling rate.
+//!
+//! Timing of one period k (t_k = k / f_sample), as on the rig:
+//! 1. the scenario events due at t_k are applied (plant commands and
+//!    controller setpoints);
+//! 2. the plant is sampled (v_s, i_s, v_o at the carrier peak/valley);
+//! 3. the controller computes the duty from those samples;
+//! 4. the plant advances to t_{k+1} with the duty computed in period k - 1.
+//!
+//! PWM is enabled once the PLL reports lock (until then the bridge is a diode
+//! rectifier), which stands in for the supervisor's WaitGrid state.
+
+use std::time::Instant;
+
+use serde::Serialize;
+use thiserror::Error;
+use vsc_config::{Action, ModelKind, SimConfig};
+use vsc_control::{Controller, Duty, Scheme};
+use vsc_plant::{Event as PlantEvent, Load, Plant, PlantError, Schedule};
+
+use crate::metrics::{self, Harmonics, StepMetrics};
+
+/// Why a simulation could not run.
+#[derive(Debug, Error)]
+pub enum SimError {
+    /// The configuration has no `[scenario]` table.
+    #[error("the configuration has no [scenario] table: add one (see config/README.md)")]
+    NoScenario,
+    /// The controller rejected its parameters.
+    #[error(transparent)]
+    Control(#[from] vsc_control::controller::ControlError),
+    /// The plant rejected its parameters.
+    #[error(transparent)]
+    Plant(#[from] PlantError),
+}
+
+/// Waveforms sampled at every period (the samples the controller saw and
+/// what it computed).
+#[derive(Clone, Debug, Default)]
+pub struct Waveforms {
+    /// Sampling period \[s\].
+    pub dt: f64,
+    /// Time \[s\].
+    pub t: Vec<f64>,
+    /// Grid voltage \[V\].
+    pub v_s: Vec<f64>,
+    /// Line current \[A\].
+    pub i_s: Vec<f64>,
+    /// Bus voltage \[V\].
+    pub v_o: Vec<f64>,
+    /// Half-cycle moving average of the bus voltage \[V\].
+    pub v_o_avg: Vec<f64>,
+    /// Active current reference i_p,ref \[A\].
+    pub ip_ref: Vec<f64>,
+    /// Reactive current reference i_q,ref \[A\].
+    pub iq_ref: Vec<f64>,
+    /// Line current reference \[A\].
+    pub is_ref: Vec<f64>,
+    /// Modulation index.
+    pub m: Vec<f64>,
+}
+
+/// The report of one run (`vsc sim --json` prints it).
+#[derive(Clone, Debug, Serialize)]
+pub struct SimReport {
+    /// Configuration name.
+    pub name: String,
+    /// "switched" or "averaged".
+    pub model: &'static str,
+    /// "conventional" or "improved".
+    pub scheme: &'static str,
+    /// Natural frequency of the DC-bus design \[Hz\].
+    pub natural_freq_hz: f64,
+    /// Bus capacitance \[F\].
+    pub co_f: f64,
+    /// One entry per load change, in time order.
+    pub load_steps: Vec<StepMetrics>,
+    /// The first load connection, if any.
+    pub connect: Option<StepMetrics>,
+    /// The first disconnection after it, if any.
+    pub disconnect: Option<StepMetrics>,
+    /// Steady-state window used for the figures below \[s\].
+    pub analysis_window_s: [f64; 2],
+    /// Line-current harmonics in the window.
+    pub harmonics: HarmonicSummary,
+    /// Mean i_p,ref in the window \[A\].
+    pub mean_ip_ref_a: f64,
+    /// Mean bus voltage in the window \[V\].
+    pub vo_mean_v: f64,
+    /// Peak-to-peak bus-voltage ripple in the window \[V\].
+    pub vo_ripple_pp_v: f64,
+    /// Active power drawn from the grid in the window \[W\].
+    pub grid_p_w: f64,
+    /// Reactive power supplied to the grid in the window \[var\]
+    /// (fundamental; positive when the current leads the voltage, i.e.
+    /// capacitive, the sign of Q_ref).
+    pub grid_q_var: f64,
+    /// Simulated time \[s\].
+    pub simulated_s: f64,
+    /// Wall-clock time of the stepping loop \[s\].
+    pub wall_s: f64,
+    /// simulated / wall.
+    pub realtime_factor: f64,
+}
+
+/// The harmonic figures of the report.
+#[derive(Clone, Debug, Serialize)]
+pub struct HarmonicSummary {
+    /// Peak fundamental line current \[A\].
+    pub i1_peak_a: f64,
+    /// %I3.
+    pub i3: f64,
+    /// %I5.
+    pub i5: f64,
+    /// %I7.
+    pub i7: f64,
+    /// %I9.
+    pub i9: f64,
+    /// THD (orders 2..=40) \[%\].
+    pub thd: f64,
+}
+
+impl From<&Harmonics> for HarmonicSummary {
+    fn from(h: &Harmonics) -> Self {
+        Self {
+            i1_peak_a: h.fundamental_peak,
+            i3: h.pct(3),
+            i5: h.pct(5),
+            i7: h.pct(7),
+            i9: h.pct(9),
+            thd: h.thd_percent,
+        }
+    }
+}
+
+/// Run the scenario of `cfg`.
+pub fn run(cfg: &SimConfig) -> Result<(SimReport, Waveforms), SimError> {
+    let sc = cfg.scenario.as_ref().ok_or(SimError::NoScenario)?;
+    let mut ctl = Controller::new(&cfg.controller)?;
+    let mut plant = Plant::new(&cfg.plant, sc.vo_init_v, Load::Open, Schedule::empty())?;
+    let dt = 1.0 / cfg.controller.f_sample_hz;
+    let n = (sc.duration_s / dt).round() as usize;
+
+    let mut w = Waveforms {
+        dt,
+        ..Default::default()
+    };
+    for v in [
+        &mut w.t,
+        &mut w.v_s,
+        &mut w.i_s,
+        &mut w.v_o,
+        &mut w.ip_ref,
+        &mut w.iq_ref,
+        &mut w.is_ref,
+        &mut w.m,
+    ] {
+        v.reserve_exact(n);
+    }
+    // Sample index at which each event takes effect, and the Vo_ref then.
+    let mut event_idx = Vec::with_capacity(sc.events.len());
+    let mut next_event = 0;
+    let mut pending = Duty::default();
+    let start = Instant::now();
+    for k in 0..n {
+        let t = k as f64 * dt;
+        while next_event < sc.events.len() && sc.events[next_event].t_s <= t + 0.5 * dt {
+            let ev = sc.events[next_event];
+            match ev.action {
+                Action::LoadResistor(ohm) => {
+                    plant.apply(PlantEvent::SetLoad(Load::Resistor { ohm }))?
+                }
+                Action::LoadPower(w) => {
+                    plant.apply(PlantEvent::SetLoad(Load::ConstantPower { w }))?
+                }
+                Action::LoadOpen => plant.apply(PlantEvent::SetLoad(Load::Open))?,
+                Action::GridScale(s) => plant.apply(PlantEvent::GridScale(s))?,
+                Action::GridFreqHz(f) => plant.apply(PlantEvent::GridFreq(f))?,
+                Action::QRefVar(q) => ctl.set_q_ref(q),
+                Action::VoRefV(v) => ctl.set_vo_ref(v),
+            }
+            event_idx.push((k, ev, ctl.internals().vo_ref));
+            next_event += 1;
+        }
+        let s = plant.sample();
+        let d = ctl.step(&s);
+        let st = ctl.internals();
+        if !st.enabled && st.locked {
+            ctl.set_enabled(true);
+        }
+        w.t.push(t);
+        w.v_s.push(s.v_s);
+        w.i_s.push(s.i_s);
+        w.v_o.push(s.v_o);
+        w.ip_ref.push(st.ip_ref);
+        w.iq_ref.push(st.iq_ref);
+        w.is_ref.push(st.is_ref);
+        w.m.push(d.m);
+        plant.step(pending, dt);
+        pending = d;
+    }
+    let wall = start.elapsed().as_secs_f64();
+
+    let f_grid = cfg.plant.grid.f_hz;
+    let half_cycle = (0.5 / (f_grid * dt)).round() as usize;
+    w.v_o_avg = metrics::moving_average(&w.v_o, half_cycle);
+
+    // Load steps: each measured until the next load step.
+    let loads: Vec<_> = event_idx
+        .iter()
+        .filter(|(_, ev, _)| ev.action.is_load_change())
+        .collect();
+    let mut load_steps = Vec::with_capacity(loads.len());
+    for (j, (k, _, vo_ref)) in loads.iter().enumerate() {
+        let end = loads.get(j + 1).map_or(n, |(k2, _, _)| *k2);
+        let mut m = metrics::step_metrics(&w.v_o_avg, dt, *k, end, *vo_ref, 0.005);
+        m.t_s = *k as f64 * dt;
+        load_steps.push(m);
+    }
+    let connect_pos = loads
+        .iter()
+        .position(|(_, ev, _)| matches!(ev.action, Action::LoadResistor(_) | Action::LoadPower(_)));
+    let connect = connect_pos.map(|i| load_steps[i]);
+    let disconnect = connect_pos.and_then(|i| {
+        loads
+            .iter()
+            .enumerate()
+            .skip(i + 1)
+            .find(|(_, (_, ev, _))| matches!(ev.action, Action::LoadOpen))
+            .map(|(j, _)| load_steps[j])
+    });
+
+    let [wa, wb] = sc.analysis_window_s;
+    let cycles = ((wb - wa) * f_grid).round() as usize;
+    let per_cycle = (1.0 / (f_grid * dt)).round() as usize;
+    let i1 = ((wb * 1.0 / dt).round() as usize).min(n);
+    let i0 = i1.saturating_sub(cycles * per_cycle);
+    let h = metrics::harmonics(&w.i_s[i0..i1], cycles);
+    let (p, q) = fundamental_powers(&w.v_s[i0..i1], &w.i_s[i0..i1], cycles);
+
+    let report = SimReport {
+        name: cfg.name.clone(),
+        model: match sc.model {
+            ModelKind::Switched => "switched",
+            ModelKind::Averaged => "averaged",
+        },
+        scheme: match cfg.design.scheme {
+            Scheme::Conventional => "conventional",
+            Scheme::Improved => "improved",
+        },
+        natural_freq_hz: cfg.design.omega_n / core::f64::consts::TAU,
+        co_f: cfg.design.plant.co,
+        load_steps,
+        connect,
+        disconnect,
+        analysis_window_s: [i0 as f64 * dt, i1 as f64 * dt],
+        harmonics: HarmonicSummary::from(&h),
+        mean_ip_ref_a: metrics::mean(&w.ip_ref[i0..i1]),
+        vo_mean_v: metrics::mean(&w.v_o[i0..i1]),
+        vo_ripple_pp_v: metrics::peak_to_peak(&w.v_o[i0..i1]),
+        grid_p_w: p,
+        grid_q_var: q,
+        simulated_s: n as f64 * dt,
+        wall_s: wall,
+        realtime_factor: n as f64 * dt / wall.max(1e-9),
+    };
+    Ok((report, w))
+}
+
+/// Active power (mean of v i) and fundamental reactive power supplied to the
+/// grid (V1 I1 sin(phi_i - phi_v) / 2, positive for a leading current) over a
+/// whole number of cycles.
+fn fundamental_powers(v: &[f64], i: &[f64], cycles: usize) -> (f64, f64) {
+    let p = metrics::mean(&v.iter().zip(i).map(|(a, b)| a * b).collect::<Vec<_>>());
+    let hv = metrics::harmonics(v, cycles);
+    let hi = metrics::harmonics(i, cycles);
+    let q = 0.5
+        * hv.fundamental_peak
+        * hi.fundamental_peak
+        * (hi.fundamental_phase - hv.fundamental_phase).sin();
+    (p, q)
+}

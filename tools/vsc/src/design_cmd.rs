@@ -1,0 +1,144 @@
+//! `vsc design`: gains and Table 2 row of a configuration, or the sweeps of
+//! Figs. 6-10.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use serde::Serialize;
+use vsc_control::Scheme;
+use vsc_control::analysis;
+use vsc_control::design::DcBusPlant;
+
+/// What `vsc design --json` prints.
+#[derive(Serialize)]
+struct DesignOut {
+    name: String,
+    scheme: &'static str,
+    phase_margin_deg: f64,
+    beta: Option<f64>,
+    xi: Option<f64>,
+    omega_n_rad_s: f64,
+    natural_freq_hz: f64,
+    kp_a_per_v: f64,
+    ti_s: f64,
+    tf_s: f64,
+    table2: Table2,
+    robustness: Vec<Margin>,
+}
+
+#[derive(Serialize)]
+struct Table2 {
+    power_step_w: f64,
+    co_f: f64,
+    delta_vo_max_v: f64,
+    i3_percent: f64,
+    itae_1kw_v_s2: f64,
+}
+
+#[derive(Serialize)]
+struct Margin {
+    v1_factor: f64,
+    crossover_hz: f64,
+    phase_margin_deg: f64,
+}
+
+/// Run `vsc design`.
+pub fn run(config: Option<&Path>, sweep: bool, out: &Path, json: bool) -> Result<()> {
+    if sweep {
+        let plant = match config {
+            Some(p) => vsc_config::load_file(p)?.design.plant,
+            None => DcBusPlant {
+                v1_peak: 230.0 * core::f64::consts::SQRT_2,
+                vo_ref: 400.0,
+                co: 1.1e-3,
+                grid_freq_hz: 50.0,
+            },
+        };
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        let files = crate::sweep::write_sweep(out, &plant)?;
+        if json {
+            println!("{}", serde_json::to_string_pretty(&files)?);
+        } else {
+            for f in files {
+                println!("wrote {}", f.display());
+            }
+        }
+        return Ok(());
+    }
+    let path = config.context("a CONFIG file is required without --sweep")?;
+    let cfg = vsc_config::load_file(path)?;
+    let d = cfg.design;
+    let row = d.table2_row(960.0)?;
+    let itae = analysis::itae(&d, 1000.0);
+    let mut robustness = Vec::new();
+    for k in [0.7, 1.0, 1.3] {
+        let m = analysis::margins(&d, k)?;
+        robustness.push(Margin {
+            v1_factor: k,
+            crossover_hz: m.crossover_rad_s / vsc_control::TAU,
+            phase_margin_deg: m.phase_margin_deg,
+        });
+    }
+    let improved = d.scheme == Scheme::Improved;
+    let o = DesignOut {
+        name: cfg.name.clone(),
+        scheme: if improved { "improved" } else { "conventional" },
+        phase_margin_deg: d.phase_margin_deg,
+        beta: improved.then_some(d.beta),
+        xi: (!improved).then_some(d.xi),
+        omega_n_rad_s: d.omega_n,
+        natural_freq_hz: d.natural_freq_hz(),
+        kp_a_per_v: d.kp,
+        ti_s: d.ti,
+        tf_s: d.tf,
+        table2: Table2 {
+            power_step_w: 960.0,
+            co_f: row.co,
+            delta_vo_max_v: row.delta_vo_max,
+            i3_percent: row.i3_percent,
+            itae_1kw_v_s2: itae,
+        },
+        robustness,
+    };
+    if json {
+        println!("{}", serde_json::to_string_pretty(&o)?);
+        return Ok(());
+    }
+    println!("{}: {} scheme", o.name, o.scheme);
+    match (o.beta, o.xi) {
+        (Some(b), _) => println!(
+            "  phase margin {:.2} deg -> beta = {b:.4}",
+            o.phase_margin_deg
+        ),
+        (_, Some(x)) => println!(
+            "  phase margin {:.2} deg -> xi = {x:.4}",
+            o.phase_margin_deg
+        ),
+        _ => {}
+    }
+    println!(
+        "  omega_n = {:.3} rad/s (f_n = {:.3} Hz)",
+        o.omega_n_rad_s, o.natural_freq_hz
+    );
+    println!(
+        "  Kp = {:.5} A/V, Ti = {:.5} s, Tf = {:.5} s",
+        o.kp_a_per_v, o.ti_s, o.tf_s
+    );
+    println!("  Table 2 row (960 W step):");
+    println!("    | omega_n [rad/s] | Co [mF] | dVo,max [V] | I3 [%] |");
+    println!(
+        "    | 2 pi x {:.2} | {:.2} | {:.1} | {:.2} |",
+        o.natural_freq_hz,
+        o.table2.co_f * 1e3,
+        o.table2.delta_vo_max_v,
+        o.table2.i3_percent
+    );
+    println!("  ITAE for a 1 kW step over 5 s: {:.4} V s^2", itae);
+    for m in &o.robustness {
+        println!(
+            "  V1 x {:.1}: crossover {:.2} Hz, phase margin {:.2} deg",
+            m.v1_factor, m.crossover_hz, m.phase_margin_deg
+        );
+    }
+    Ok(())
+}

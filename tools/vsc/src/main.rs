@@ -1,0 +1,107 @@
+//! `vsc`: the user's toolbox for vsc-hil.
+//!
+//! - `vsc design CONFIG` prints the DC-bus controller gains and the paper's
+//!   Table 2 row for a configuration; `vsc design --sweep` writes Figs. 6-10;
+//! - `vsc sim SCENARIO.toml` runs the software-in-the-loop simulation and
+//!   writes waveforms (CSV) and plots (SVG) like Figs. 11 and 12;
+//! - `vsc repro` runs the paper's design examples and prints the
+//!   reproduction tables of the README.
+//!
+//! Every subcommand takes `--json` to print its result as JSON on stdout.
+//! Errors go to stderr with a non-zero exit (see the README's exit codes).
+
+mod design_cmd;
+mod plots;
+mod repro;
+mod sim_cmd;
+mod sweep;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "vsc",
+    version,
+    about = "vsc-hil toolbox: design, simulation, reproduction of the paper"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Design the DC-bus voltage controller of CONFIG (gains, Table 2 row).
+    Design {
+        /// Configuration file (TOML; see config/README.md).
+        #[arg(required_unless_present = "sweep")]
+        config: Option<PathBuf>,
+        /// Write the design sweeps of Figs. 6-10 (CSV + SVG) instead.
+        #[arg(long)]
+        sweep: bool,
+        /// Output folder for --sweep.
+        #[arg(long, default_value = "out/design")]
+        out: PathBuf,
+        /// Print JSON on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Simulate SCENARIO (a configuration with a [scenario] table); without
+    /// one, the embedded default: design example 2 (config/example2.toml).
+    Sim {
+        /// Scenario file (TOML).
+        scenario: Option<PathBuf>,
+        /// Output folder for the CSV waveforms and SVG plots.
+        #[arg(long, default_value = "out/sim")]
+        out: PathBuf,
+        /// Override the plant fidelity: switched or averaged.
+        #[arg(long)]
+        model: Option<String>,
+        /// Do not write waveforms and plots.
+        #[arg(long)]
+        no_files: bool,
+        /// Print the report as JSON on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run design examples 1-4 (and Table 6's grid and Q scenarios) and print
+    /// the paper-versus-measured tables.
+    Repro {
+        /// Folder holding example1.toml .. example4.toml.
+        #[arg(long, default_value = "config")]
+        config_dir: PathBuf,
+        /// Print JSON on stdout instead of Markdown.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let r = match cli.cmd {
+        Cmd::Design {
+            config,
+            sweep,
+            out,
+            json,
+        } => design_cmd::run(config.as_deref(), sweep, &out, json),
+        Cmd::Sim {
+            scenario,
+            out,
+            model,
+            no_files,
+            json,
+        } => sim_cmd::run(scenario.as_deref(), &out, model.as_deref(), no_files, json),
+        Cmd::Repro { config_dir, json } => repro::run(&config_dir, json),
+    };
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("vsc: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,168 @@
+//! `vsc repro`: run design examples 1-4 and print the paper's Tables 2, 3 and
+//! 6 beside the figures this code measures (the README's reproduction table
+//! is this command's output).
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use serde::Serialize;
+use vsc_config::{ModelKind, SimConfig};
+use vsc_plant::Fidelity;
+use vsc_sim::scenarios::table6_variant;
+
+/// Paper Table 2: deviation for the 960 W step [V] and %I3.
+const TABLE2: [(f64, f64); 4] = [(43.2, 2.0), (23.1, 2.0), (23.1, 3.76), (37.4, 2.0)];
+/// Paper Table 3: simulated %I3, %I5, %I7, %I9 at 960 W.
+const TABLE3: [[f64; 4]; 4] = [
+    [2.07, 0.03, 0.01, 0.02],
+    [1.96, 0.03, 0.02, 0.02],
+    [3.85, 0.10, 0.03, 0.01],
+    [1.94, 0.02, 0.01, 0.02],
+];
+/// One row of the paper's Table 6: (P [W], Q_ref [var], %I3, %I5, %I7, THD).
+type Table6Row = (f64, f64, f64, f64, f64, f64);
+
+/// Paper Table 6 (experiment), three rows per example.
+const TABLE6: [[Table6Row; 3]; 4] = [
+    [
+        (960.0, 0.0, 2.8, 0.8, 0.0, 3.0),
+        (0.0, 1000.0, 2.8, 1.1, 0.0, 3.4),
+        (960.0, 1000.0, 2.8, 1.5, 0.0, 3.4),
+    ],
+    [
+        (960.0, 0.0, 1.9, 1.3, 0.0, 2.7),
+        (0.0, 1000.0, 1.9, 1.1, 0.0, 2.4),
+        (960.0, 1000.0, 1.9, 1.1, 0.0, 2.3),
+    ],
+    [
+        (960.0, 0.0, 4.6, 2.0, 0.0, 5.2),
+        (0.0, 1000.0, 4.6, 1.9, 0.0, 5.1),
+        (960.0, 1000.0, 4.9, 1.5, 0.0, 5.2),
+    ],
+    [
+        (960.0, 0.0, 1.7, 1.5, 0.0, 2.8),
+        (0.0, 1000.0, 1.6, 1.2, 0.0, 2.2),
+        (960.0, 1000.0, 1.7, 1.2, 0.0, 2.2),
+    ],
+];
+
+#[derive(Serialize)]
+struct Row {
+    example: usize,
+    model: &'static str,
+    report: vsc_sim::SimReport,
+}
+
+fn with_model(cfg: &SimConfig, model: ModelKind) -> SimConfig {
+    let mut c = cfg.clone();
+    if let Some(sc) = c.scenario.as_mut() {
+        sc.model = model;
+    }
+    c.plant.fidelity = match model {
+        ModelKind::Switched => Fidelity::Switched,
+        ModelKind::Averaged => Fidelity::Averaged,
+    };
+    c
+}
+
+/// Run `vsc repro`.
+pub fn run(dir: &Path, json: bool) -> Result<()> {
+    let mut rows = Vec::new();
+    let mut t6 = Vec::new();
+    let mut md = String::new();
+    let _ = writeln!(
+        md,
+        "#### Tables 2 and 3: the paper's sequence (connect 960 W, disconnect)\n"
+    );
+    let _ = writeln!(
+        md,
+        "| example | model | dV paper T2 [V] | dV analytic [V] | dV disconnect [V] | dV connect [V] | settling [s] | %I3 paper T3 | %I3 | %I5 | %I7 | %I9 | THD | mean i_p,ref [A] |"
+    );
+    let _ = writeln!(
+        md,
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+    );
+    for ex in 1..=4 {
+        let path = dir.join(format!("example{ex}.toml"));
+        let cfg =
+            vsc_config::load_file(&path).with_context(|| format!("loading {}", path.display()))?;
+        let analytic = vsc_control::analysis::max_deviation(&cfg.design, 960.0);
+        for model in [ModelKind::Switched, ModelKind::Averaged] {
+            let (r, _) = vsc_sim::run(&with_model(&cfg, model))?;
+            let d = r.disconnect.context("scenario has no disconnect")?;
+            let c = r.connect.context("scenario has no connect")?;
+            let h = &r.harmonics;
+            let _ = writeln!(
+                md,
+                "| {ex} | {} | {:.1} | {:.2} | {:.2} | {:.2} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.3} |",
+                r.model,
+                TABLE2[ex - 1].0,
+                analytic,
+                d.deviation_v,
+                c.deviation_v,
+                d.settling_s.map_or("-".into(), |t| format!("{t:.3}")),
+                TABLE3[ex - 1][0],
+                h.i3,
+                h.i5,
+                h.i7,
+                h.i9,
+                h.thd,
+                r.mean_ip_ref_a
+            );
+            rows.push(Row {
+                example: ex,
+                model: r.model,
+                report: r,
+            });
+        }
+        for &(p, q, ..) in &TABLE6[ex - 1] {
+            let v = table6_variant(&cfg, p, q, true);
+            let (r, _) = vsc_sim::run(&v)?;
+            t6.push((ex, p, q, r));
+        }
+    }
+    let _ = writeln!(
+        md,
+        "\n#### Table 6: grid with Table 7's background harmonics (switched model) beside the paper's experiment\n"
+    );
+    let _ = writeln!(
+        md,
+        "| example | P [W] | Q_ref [var] | %I3 paper | %I3 | %I5 paper | %I5 | %I7 paper | %I7 | THD paper | THD | Q measured [var] |"
+    );
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for (i, (ex, p, q, r)) in t6.iter().enumerate() {
+        let paper = TABLE6[ex - 1][i % 3];
+        let h = &r.harmonics;
+        let _ = writeln!(
+            md,
+            "| {ex} | {p:.0} | {q:.0} | {:.1} | {:.2} | {:.1} | {:.2} | {:.1} | {:.2} | {:.1} | {:.2} | {:.0} |",
+            paper.2, h.i3, paper.3, h.i5, paper.4, h.i7, paper.5, h.thd, r.grid_q_var
+        );
+    }
+    if json {
+        #[derive(Serialize)]
+        struct T6<'a> {
+            example: usize,
+            p_w: f64,
+            q_var: f64,
+            report: &'a vsc_sim::SimReport,
+        }
+        let t6j: Vec<T6> = t6
+            .iter()
+            .map(|(example, p_w, q_var, report)| T6 {
+                example: *example,
+                p_w: *p_w,
+                q_var: *q_var,
+                report,
+            })
+            .collect();
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({ "examples": rows, "table6": t6j }))?
+        );
+    } else {
+        print!("{md}");
+    }
+    Ok(())
+}

@@ -1,0 +1,761 @@
+//! The vcan test harness: runs test commands where a real vcan interface
+//! exists, natively when the host kernel has vcan, otherwise inside a microVM
+//! (Debian's 6.1 kernel under qemu TCG, host root shared read-only over 9p).
+//!
+//! Entry points: [`run_vcan_tests`] runs a list of [`GuestTest`]s;
+//! [`smoke_tests`] builds the `vsc-vcan-tests` package and lists its test
+//! binaries; [`provision`] only installs and caches the VM.
+//!
+//! Invariants:
+//! - A failure is never a skip: a VM that does not boot, dies, or leaves any
+//!   test without a result is an error naming the console log and its tail.
+//! - Both modes run the same `tools/vm/guest-run.sh` over the same run
+//!   directory (`target/vm/runs/<id>/`), so a test sees identical paths.
+//! - The only process ever killed is the qemu child this module spawned.
+
+mod cpio;
+mod provision;
+
+use std::ffi::OsStr;
+use std::fmt::Write as _;
+use std::fs;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::{Context, Result, bail, ensure};
+
+pub use provision::VmImage;
+
+/// Where the tests run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// Native if the host kernel has vcan, else the microVM.
+    Auto,
+    /// On the host; fails if the host has no vcan.
+    Native,
+    /// In the microVM even if the host has vcan.
+    Vm,
+}
+
+impl Mode {
+    /// Reads `VSC_VCAN_MODE` (`auto`, `native`, `vm`); unset means `auto`.
+    pub fn from_env() -> Result<Self> {
+        match std::env::var("VSC_VCAN_MODE").as_deref() {
+            Err(_) | Ok("") | Ok("auto") => Ok(Self::Auto),
+            Ok("native") => Ok(Self::Native),
+            Ok("vm") => Ok(Self::Vm),
+            Ok(other) => bail!("VSC_VCAN_MODE={other:?}: expected auto, native or vm"),
+        }
+    }
+}
+
+/// Harness settings.
+#[derive(Debug, Clone)]
+pub struct VmOptions {
+    /// Workspace root (holds `target/` and `tools/vm/`).
+    pub root: PathBuf,
+    /// Native, VM, or decide by probing.
+    pub mode: Mode,
+    /// CAN interface the tests use (exported as `VSC_VCAN_IF`).
+    pub iface: String,
+    /// Time from starting qemu to the guest's "booted" marker.
+    pub boot_timeout: Duration,
+    /// Guest memory in MiB.
+    pub memory_mib: u32,
+    /// Guest CPUs.
+    pub cpus: u32,
+}
+
+impl VmOptions {
+    /// Defaults for `root`: mode from `VSC_VCAN_MODE`, interface from
+    /// `VSC_VCAN_IF` (or `vcan0`), boot timeout from `VSC_VM_BOOT_TIMEOUT`
+    /// seconds (or 120), 1 GiB, 2 CPUs.
+    pub fn new(root: impl Into<PathBuf>) -> Result<Self> {
+        let iface = std::env::var("VSC_VCAN_IF")
+            .ok()
+            .filter(|s| !s.is_empty())
+            .unwrap_or_else(|| "vcan0".to_owned());
+        ensure!(
+            !iface.is_empty()
+                && iface.len() < 16
+                && iface
+                    .bytes()
+                    .all(|b| b.is_ascii_alphanumeric() || b == b'_'),
+            "VSC_VCAN_IF={iface:?} is not a plain interface name"
+        );
+        let boot_timeout = match std::env::var("VSC_VM_BOOT_TIMEOUT") {
+            Ok(v) => Duration::from_secs(v.parse().with_context(|| {
+                format!("VSC_VM_BOOT_TIMEOUT={v:?} is not a number of seconds")
+            })?),
+            Err(_) => Duration::from_secs(120),
+        };
+        Ok(Self {
+            root: root.into(),
+            mode: Mode::from_env()?,
+            iface,
+            boot_timeout,
+            memory_mib: 1024,
+            cpus: 2,
+        })
+    }
+
+    /// `target/vm/`: cached kernel, debs, logs and run directories.
+    pub fn vm_dir(&self) -> PathBuf {
+        self.root.join("target").join("vm")
+    }
+}
+
+/// One test: a shell snippet run by `/bin/sh` in a directory, with a timeout.
+/// In the VM it runs in a chroot of the host root, so host paths are valid.
+#[derive(Debug, Clone)]
+pub struct GuestTest {
+    /// Name shown in the summary.
+    pub name: String,
+    /// Shell snippet (POSIX sh). May start background processes: on timeout
+    /// the whole process group is signalled.
+    pub script: String,
+    /// Working directory (host path); the workspace root if `None`.
+    pub cwd: Option<PathBuf>,
+    /// Killed (TERM, then KILL 5 s later) after this long.
+    pub timeout: Duration,
+}
+
+impl GuestTest {
+    /// A test that runs a shell snippet.
+    pub fn shell(name: impl Into<String>, script: impl Into<String>, timeout: Duration) -> Self {
+        Self {
+            name: name.into(),
+            script: script.into(),
+            cwd: None,
+            timeout,
+        }
+    }
+
+    /// A test that execs one program with arguments (quoted for the shell).
+    pub fn command<I, S>(
+        name: impl Into<String>,
+        program: impl AsRef<OsStr>,
+        args: I,
+        timeout: Duration,
+    ) -> Self
+    where
+        I: IntoIterator<Item = S>,
+        S: AsRef<OsStr>,
+    {
+        let mut script = format!("exec {}", sh_quote(program.as_ref()));
+        for a in args {
+            script.push(' ');
+            script.push_str(&sh_quote(a.as_ref()));
+        }
+        Self::shell(name, script, timeout)
+    }
+
+    /// Sets the working directory.
+    pub fn in_dir(mut self, dir: impl Into<PathBuf>) -> Self {
+        self.cwd = Some(dir.into());
+        self
+    }
+
+    /// Prepends `export KEY=value` to the script.
+    pub fn with_env(mut self, key: &str, value: impl AsRef<OsStr>) -> Self {
+        self.script = format!("export {key}={}\n{}", sh_quote(value.as_ref()), self.script);
+        self
+    }
+}
+
+/// A test executable built by cargo.
+#[derive(Debug, Clone)]
+pub struct TestBinary {
+    /// Cargo target name, e.g. `vcan_smoke`.
+    pub name: String,
+    /// The executable.
+    pub path: PathBuf,
+    /// Directory of the package's Cargo.toml (cargo runs tests there).
+    pub manifest_dir: PathBuf,
+    /// Cargo target kinds, e.g. `["test"]` for an integration test, `["lib"]` for unit tests.
+    pub kind: Vec<String>,
+}
+
+impl TestBinary {
+    /// A [`GuestTest`] running this binary the way `cargo test` would (cwd and
+    /// `CARGO_MANIFEST_DIR` set), with extra libtest arguments.
+    pub fn to_test<S: AsRef<OsStr>>(&self, args: &[S], timeout: Duration) -> GuestTest {
+        GuestTest::command(&self.name, &self.path, args, timeout)
+            .with_env("CARGO_MANIFEST_DIR", &self.manifest_dir)
+            .with_env("RUST_BACKTRACE", "1")
+            .in_dir(&self.manifest_dir)
+    }
+}
+
+/// How one test ended.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    /// Test name.
+    pub name: String,
+    /// Exit code from the runner (124 = timed out, 137 = killed after the grace period).
+    pub exit_code: i32,
+    /// Wall time inside the runner.
+    pub elapsed: Duration,
+    /// Combined stdout/stderr.
+    pub log: PathBuf,
+}
+
+impl Outcome {
+    /// Exit code 0.
+    pub fn passed(&self) -> bool {
+        self.exit_code == 0
+    }
+}
+
+/// Result of a harness run in which every test produced a result.
+#[derive(Debug, Clone)]
+pub struct RunReport {
+    /// `Native` or `Vm`, as resolved.
+    pub mode: Mode,
+    /// Per-test outcomes in input order.
+    pub outcomes: Vec<Outcome>,
+    /// The run directory.
+    pub run_dir: PathBuf,
+    /// qemu's console log (VM mode only).
+    pub console_log: Option<PathBuf>,
+}
+
+impl RunReport {
+    /// Number of tests that exited 0.
+    pub fn passed(&self) -> usize {
+        self.outcomes.iter().filter(|o| o.passed()).count()
+    }
+
+    /// Number of tests that did not.
+    pub fn failed(&self) -> usize {
+        self.outcomes.len() - self.passed()
+    }
+}
+
+/// Installs and caches what the VM needs (host packages, guest kernel and modules).
+pub fn provision(opts: &VmOptions) -> Result<VmImage> {
+    provision::provision(&opts.vm_dir())
+}
+
+/// Builds `package`'s test targets with `features` (dev profile) and returns the executables.
+pub fn build_test_binaries(
+    opts: &VmOptions,
+    package: &str,
+    features: &[&str],
+) -> Result<Vec<TestBinary>> {
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let mut cmd = Command::new(cargo);
+    cmd.current_dir(&opts.root)
+        .args([
+            "test",
+            "--no-run",
+            "--message-format=json-render-diagnostics",
+            "-p",
+        ])
+        .arg(package);
+    if !features.is_empty() {
+        cmd.arg("--features").arg(features.join(","));
+    }
+    let mut child = cmd
+        .stdout(Stdio::piped())
+        .spawn()
+        .context("running cargo test --no-run")?;
+    let stdout = child.stdout.take().context("cargo stdout")?;
+    let mut bins = Vec::new();
+    for line in BufReader::new(stdout).lines() {
+        let line = line.context("reading cargo output")?;
+        let Ok(msg) = serde_json::from_str::<serde_json::Value>(&line) else {
+            continue;
+        };
+        if let Some(b) = test_binary_from_message(&msg) {
+            bins.push(b);
+        }
+    }
+    let st = child.wait()?;
+    ensure!(st.success(), "building {package} tests failed ({st})");
+    ensure!(
+        !bins.is_empty(),
+        "cargo built no test executables for {package}"
+    );
+    Ok(bins)
+}
+
+/// Extracts an integration-test or unit-test executable from one cargo JSON message.
+fn test_binary_from_message(msg: &serde_json::Value) -> Option<TestBinary> {
+    if msg.get("reason")?.as_str()? != "compiler-artifact" {
+        return None;
+    }
+    if !msg.get("profile")?.get("test")?.as_bool()? {
+        return None;
+    }
+    let path = PathBuf::from(msg.get("executable")?.as_str()?);
+    let name = msg.get("target")?.get("name")?.as_str()?.to_owned();
+    let manifest_dir = Path::new(msg.get("manifest_path")?.as_str()?)
+        .parent()?
+        .to_path_buf();
+    let kind = msg
+        .get("target")?
+        .get("kind")?
+        .as_array()?
+        .iter()
+        .filter_map(|k| k.as_str().map(str::to_owned))
+        .collect();
+    Some(TestBinary {
+        name,
+        path,
+        manifest_dir,
+        kind,
+    })
+}
+
+/// The vcan smoke tests: the integration-test executables of `vsc-vcan-tests`
+/// built with `--features vcan`, run single-threaded with output shown (the
+/// round-trip test prints its median). The library's unit tests need no vcan
+/// and run in the normal `cargo test`.
+pub fn smoke_tests(opts: &VmOptions) -> Result<Vec<GuestTest>> {
+    let bins = build_test_binaries(opts, "vsc-vcan-tests", &["vcan"])?;
+    let tests: Vec<GuestTest> = bins
+        .iter()
+        .filter(|b| b.kind.iter().any(|k| k == "test"))
+        .map(|b| {
+            b.to_test(
+                &["--test-threads=1", "--nocapture"],
+                Duration::from_secs(90),
+            )
+        })
+        .collect();
+    ensure!(
+        !tests.is_empty(),
+        "vsc-vcan-tests has no integration tests with --features vcan"
+    );
+    Ok(tests)
+}
+
+/// Runs `tests` on a vcan interface, natively or in the microVM, prints one
+/// line per test plus `N passed, N failed`, and returns the report.
+///
+/// Errors if any test failed, or if the harness itself failed (VM did not boot
+/// within [`VmOptions::boot_timeout`], qemu died, a result is missing).
+pub fn run_vcan_tests(opts: &VmOptions, tests: &[GuestTest]) -> Result<RunReport> {
+    ensure!(!tests.is_empty(), "no vcan tests to run");
+    let mode = match opts.mode {
+        Mode::Auto if native_vcan(&opts.iface) => Mode::Native,
+        Mode::Auto => Mode::Vm,
+        Mode::Native => {
+            ensure!(
+                native_vcan(&opts.iface),
+                "VSC_VCAN_MODE=native but the host kernel cannot create {}",
+                opts.iface
+            );
+            Mode::Native
+        }
+        Mode::Vm => Mode::Vm,
+    };
+    let image = match mode {
+        Mode::Vm => Some(provision(opts)?),
+        _ => None,
+    };
+    if mode == Mode::Vm {
+        for t in tests {
+            let cwd = t.cwd.as_deref().unwrap_or(&opts.root);
+            ensure!(
+                !hidden_in_guest(cwd),
+                "test {:?} runs in {}, which the guest covers with a tmpfs",
+                t.name,
+                cwd.display()
+            );
+        }
+    }
+    let run_dir = new_run_dir(opts, tests, mode)?;
+    let console_log = match &image {
+        Some(img) => Some(boot_and_run(opts, img, &run_dir, tests)?),
+        None => {
+            run_native(opts, &run_dir, tests)?;
+            None
+        }
+    };
+    let outcomes = collect(&run_dir, tests, console_log.as_deref())?;
+    let report = RunReport {
+        mode,
+        outcomes,
+        run_dir,
+        console_log,
+    };
+    print_summary(&report);
+    ensure!(
+        report.failed() == 0,
+        "{} of {} vcan tests failed (run directory {})",
+        report.failed(),
+        report.outcomes.len(),
+        report.run_dir.display()
+    );
+    Ok(report)
+}
+
+/// Host directories the guest mounts a fresh tmpfs over (the shared root is
+/// read-only); host files below them are invisible to guest tests.
+const GUEST_TMPFS: &[&str] = &["/tmp", "/run", "/var/tmp"];
+
+fn hidden_in_guest(p: &Path) -> bool {
+    GUEST_TMPFS.iter().any(|d| p.starts_with(d))
+}
+
+/// True if `iface` exists or the host kernel lets us create it as a vcan.
+fn native_vcan(iface: &str) -> bool {
+    if Path::new("/sys/class/net").join(iface).exists() {
+        return true;
+    }
+    Command::new("ip")
+        .args(["link", "add", "dev", iface, "type", "vcan"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+/// Creates `target/vm/runs/<id>/` with the runner, env and test scripts.
+fn new_run_dir(opts: &VmOptions, tests: &[GuestTest], mode: Mode) -> Result<PathBuf> {
+    let runs = opts.vm_dir().join("runs");
+    fs::create_dir_all(&runs)?;
+    prune_runs(&runs, 5)?;
+    let id = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_millis())
+        .unwrap_or_default();
+    let run = runs.join(format!("{id}-{}", std::process::id()));
+    fs::create_dir_all(&run)?;
+    // The guest mounts the output share over this path inside its chroot of
+    // the host root, where a symlinked target/ would resolve outside the chroot.
+    let run = fs::canonicalize(&run)?;
+    // The path goes on the kernel command line (split at whitespace) and into
+    // a qemu -virtfs option (split at commas).
+    ensure!(
+        !run.to_string_lossy()
+            .contains(|c: char| c.is_whitespace() || c == ','),
+        "run directory {} contains whitespace or a comma",
+        run.display()
+    );
+    fs::create_dir_all(run.join("tests"))?;
+    fs::create_dir_all(run.join("results"))?;
+    fs::copy(
+        opts.root.join("tools/vm/guest-run.sh"),
+        run.join("guest-run.sh"),
+    )
+    .context("copying tools/vm/guest-run.sh")?;
+    let in_vm = if mode == Mode::Vm { "1" } else { "0" };
+    fs::write(
+        run.join("env.sh"),
+        format!(
+            "export VSC_VCAN_IF={}\nexport VSC_RUN_DIR={}\nexport VSC_IN_VM={in_vm}\n",
+            sh_quote(OsStr::new(&opts.iface)),
+            sh_quote(run.as_os_str()),
+        ),
+    )?;
+    for (i, t) in tests.iter().enumerate() {
+        ensure!(
+            !t.name.contains('\n') && !t.name.is_empty(),
+            "test name {:?} must be one non-empty line",
+            t.name
+        );
+        let cwd = t.cwd.as_deref().unwrap_or(&opts.root);
+        let script = format!(
+            "cd {} || exit 125\n{}\n",
+            sh_quote(cwd.as_os_str()),
+            t.script
+        );
+        fs::write(run.join(format!("tests/{i}.sh")), script)?;
+        fs::write(run.join(format!("tests/{i}.name")), &t.name)?;
+        let secs = t.timeout.as_secs().max(1);
+        fs::write(run.join(format!("tests/{i}.timeout")), secs.to_string())?;
+    }
+    Ok(run)
+}
+
+/// Keeps the newest `keep` run directories (names start with a millisecond timestamp).
+fn prune_runs(runs: &Path, keep: usize) -> Result<()> {
+    let mut dirs: Vec<PathBuf> = fs::read_dir(runs)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir())
+        .collect();
+    dirs.sort();
+    let excess = dirs.len().saturating_sub(keep);
+    for d in &dirs[..excess] {
+        // Best effort: a concurrent run may be removing the same directory.
+        let _ = fs::remove_dir_all(d);
+    }
+    Ok(())
+}
+
+fn run_native(opts: &VmOptions, run: &Path, tests: &[GuestTest]) -> Result<()> {
+    println!(
+        "vcan: host kernel has vcan; running {} tests natively",
+        tests.len()
+    );
+    let st = Command::new("sh")
+        .arg(run.join("guest-run.sh"))
+        .arg(run)
+        .current_dir(&opts.root)
+        .stdin(Stdio::null())
+        .status()
+        .context("running guest-run.sh")?;
+    ensure!(st.success(), "guest-run.sh failed natively ({st})");
+    Ok(())
+}
+
+/// Kills the spawned qemu (by its own PID) unless it has already been reaped.
+struct QemuGuard(Option<Child>);
+
+impl Drop for QemuGuard {
+    fn drop(&mut self) {
+        if let Some(c) = self.0.as_mut() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Boots the guest on `run`, streams its markers, waits for it to power off.
+/// Returns the console log path.
+fn boot_and_run(
+    opts: &VmOptions,
+    img: &VmImage,
+    run: &Path,
+    tests: &[GuestTest],
+) -> Result<PathBuf> {
+    let initrd = run.join("initramfs.cpio.gz");
+    provision::build_initramfs(img, &opts.root.join("tools/vm/init.sh"), &initrd)?;
+    let console = run.join("console.log");
+    let log = fs::File::create(&console)?;
+    let mut cmd = Command::new("qemu-system-x86_64");
+    cmd.args(["-accel", "tcg", "-nographic", "-no-reboot", "-nic", "none"])
+        .args(["-m", &opts.memory_mib.to_string()])
+        .args(["-smp", &opts.cpus.to_string()])
+        .arg("-kernel")
+        .arg(&img.kernel)
+        .arg("-initrd")
+        .arg(&initrd)
+        .arg("-append")
+        .arg(format!(
+            "console=ttyS0 panic=-1 quiet vsc_run={}",
+            run.display()
+        ))
+        // multidevs=remap: the host root spans several filesystems (/proc and
+        // /sys both have inode 1); without it their 9p file IDs collide and the
+        // guest mounts sysfs over what it thinks is /proc as well.
+        .args([
+            "-virtfs",
+            "local,path=/,mount_tag=host,security_model=none,readonly=on,multidevs=remap",
+        ])
+        .arg("-virtfs")
+        .arg(format!(
+            "local,path={},mount_tag=out,security_model=none",
+            run.display()
+        ))
+        .stdin(Stdio::null())
+        .stdout(log.try_clone()?)
+        .stderr(log);
+    println!(
+        "vcan: host kernel has no vcan; booting {} in qemu (TCG), console {}",
+        img.kernel_package,
+        console.display()
+    );
+    let started = Instant::now();
+    let mut guard = QemuGuard(Some(cmd.spawn().context("starting qemu-system-x86_64")?));
+    // Budget after boot: every test's timeout plus its kill grace and some slack.
+    let run_budget = tests
+        .iter()
+        .map(|t| t.timeout + Duration::from_secs(10))
+        .sum::<Duration>()
+        + Duration::from_secs(30);
+    let mut booted: Option<Instant> = None;
+    let mut shown = 0usize;
+    let fail = |what: String, guard: &mut QemuGuard| -> anyhow::Error {
+        if let Some(mut c) = guard.0.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        anyhow::anyhow!(
+            "{what}; console log {}, last lines:\n{}",
+            console.display(),
+            provision::tail(&console, 30)
+        )
+    };
+    let status: ExitStatus = loop {
+        std::thread::sleep(Duration::from_millis(100));
+        let text = fs::read(&console)
+            .map(|b| String::from_utf8_lossy(&b).into_owned())
+            .unwrap_or_default();
+        // Only whole lines are shown; a partial last line waits for the next poll.
+        let complete =
+            text.lines().count() - usize::from(!text.is_empty() && !text.ends_with('\n'));
+        for line in text.lines().take(complete).skip(shown) {
+            // The first line can carry SeaBIOS's terminal escapes before the marker.
+            if let Some(at) = line.find("VSC-VM: ") {
+                println!("vm: {}", line[at + 8..].trim_end());
+            }
+        }
+        shown = complete;
+        if text.contains("VSC-VM: FATAL") {
+            return Err(fail("the guest reported a fatal error".into(), &mut guard));
+        }
+        if booted.is_none() && text.contains("VSC-VM: booted") {
+            booted = Some(Instant::now());
+            println!("vm: boot took {:.1} s", started.elapsed().as_secs_f64());
+        }
+        let child = guard.0.as_mut().context("qemu child")?;
+        if let Some(st) = child.try_wait()? {
+            guard.0 = None;
+            break st;
+        }
+        match booted {
+            None if started.elapsed() > opts.boot_timeout => {
+                return Err(fail(
+                    format!("the VM did not boot within {:?}", opts.boot_timeout),
+                    &mut guard,
+                ));
+            }
+            Some(b) if b.elapsed() > run_budget => {
+                return Err(fail(
+                    format!("the guest did not finish within {run_budget:?} of booting"),
+                    &mut guard,
+                ));
+            }
+            _ => {}
+        }
+    };
+    let tail = || provision::tail(&console, 30);
+    ensure!(
+        booted.is_some(),
+        "qemu exited ({status}) before the guest booted; console log {}:\n{}",
+        console.display(),
+        tail()
+    );
+    ensure!(
+        run.join("results/done").is_file(),
+        "qemu exited ({status}) before the guest finished its tests; console log {}:\n{}",
+        console.display(),
+        tail()
+    );
+    ensure!(
+        status.success(),
+        "qemu exited with {status}; console log {}:\n{}",
+        console.display(),
+        tail()
+    );
+    println!(
+        "vm: guest ran and powered off in {:.1} s",
+        started.elapsed().as_secs_f64()
+    );
+    Ok(console)
+}
+
+/// Reads every test's result; a missing one is a harness error.
+fn collect(run: &Path, tests: &[GuestTest], console: Option<&Path>) -> Result<Vec<Outcome>> {
+    let mut out = Vec::with_capacity(tests.len());
+    for (i, t) in tests.iter().enumerate() {
+        let rc_path = run.join(format!("results/{i}.rc"));
+        let rc = fs::read_to_string(&rc_path).with_context(|| {
+            let mut m = format!(
+                "test {:?} left no result file {}",
+                t.name,
+                rc_path.display()
+            );
+            if let Some(c) = console {
+                let _ = write!(
+                    m,
+                    "; console log {}:\n{}",
+                    c.display(),
+                    provision::tail(c, 30)
+                );
+            }
+            m
+        })?;
+        let mut f = rc.split_whitespace();
+        let exit_code: i32 = f
+            .next()
+            .and_then(|s| s.parse().ok())
+            .with_context(|| format!("bad result file {}: {rc:?}", rc_path.display()))?;
+        let ns: u64 = f.next().and_then(|s| s.parse().ok()).unwrap_or_default();
+        out.push(Outcome {
+            name: t.name.clone(),
+            exit_code,
+            elapsed: Duration::from_nanos(ns),
+            log: run.join(format!("results/{i}.log")),
+        });
+    }
+    Ok(out)
+}
+
+fn print_summary(report: &RunReport) {
+    for o in &report.outcomes {
+        let verdict = if o.passed() { "PASS" } else { "FAIL" };
+        let why = match o.exit_code {
+            0 => String::new(),
+            124 | 137 => format!(" (timed out, exit {})", o.exit_code),
+            c => format!(" (exit {c})"),
+        };
+        println!(
+            "vcan: {verdict} {}{why} in {:.2} s, log {}",
+            o.name,
+            o.elapsed.as_secs_f64(),
+            o.log.display()
+        );
+        for line in provision::tail(&o.log, 60).lines() {
+            println!("    | {line}");
+        }
+    }
+    println!("{} passed, {} failed", report.passed(), report.failed());
+}
+
+/// Quotes for POSIX sh: single quotes, with `'` spelled `'\''`.
+fn sh_quote(s: &OsStr) -> String {
+    format!("'{}'", s.to_string_lossy().replace('\'', r"'\''"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn guest_tmpfs_hides_tmp_but_not_the_workspace() {
+        assert!(hidden_in_guest(Path::new("/tmp/target/debug")));
+        assert!(hidden_in_guest(Path::new("/run/user/0")));
+        assert!(!hidden_in_guest(Path::new("/work/main/target")));
+        assert!(!hidden_in_guest(Path::new("/tmpx")));
+    }
+
+    #[test]
+    fn sh_quote_survives_single_quotes() {
+        assert_eq!(sh_quote(OsStr::new("a b")), "'a b'");
+        assert_eq!(sh_quote(OsStr::new("it's")), r"'it'\''s'");
+    }
+
+    #[test]
+    fn command_test_quotes_every_argument() {
+        let t = GuestTest::command("x", "/bin/echo", ["a b", "$HOME"], Duration::from_secs(1));
+        assert_eq!(t.script, "exec '/bin/echo' 'a b' '$HOME'");
+        let t = t.with_env("K", "v w");
+        assert_eq!(t.script, "export K='v w'\nexec '/bin/echo' 'a b' '$HOME'");
+    }
+
+    #[test]
+    fn cargo_artifact_message_yields_test_binary() {
+        let msg = serde_json::json!({
+            "reason": "compiler-artifact",
+            "manifest_path": "/w/tests/vcan/Cargo.toml",
+            "target": {"name": "vcan_smoke", "kind": ["test"]},
+            "profile": {"test": true},
+            "executable": "/w/target/debug/deps/vcan_smoke-abc"
+        });
+        let b = test_binary_from_message(&msg).expect("test artifact");
+        assert_eq!(b.name, "vcan_smoke");
+        assert_eq!(b.manifest_dir, Path::new("/w/tests/vcan"));
+        assert_eq!(b.kind, ["test"]);
+        let mut lib = msg.clone();
+        lib["profile"]["test"] = serde_json::json!(false);
+        lib["executable"] = serde_json::Value::Null;
+        assert!(test_binary_from_message(&lib).is_none());
+    }
+}
