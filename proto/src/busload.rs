@@ -69,6 +69,21 @@ pub enum Bitrate {
     Virtual,
 }
 
+impl Bitrate {
+    /// From the configuration's two rates: `nominal_bps` 0 is a virtual bus
+    /// (vcan), `data_bps` 0 is classic CAN, both set is CAN FD.
+    pub const fn from_rates(nominal_bps: u32, data_bps: u32) -> Self {
+        match (nominal_bps, data_bps) {
+            (0, _) => Bitrate::Virtual,
+            (bps, 0) => Bitrate::Classic { bps },
+            (nominal_bps, data_bps) => Bitrate::Fd {
+                nominal_bps,
+                data_bps,
+            },
+        }
+    }
+}
+
 /// Dynamic bit-stuffing assumption.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Stuffing {

@@ -13,7 +13,21 @@
 //!   and the lockstep tests.
 //!
 //! Time is CLOCK_MONOTONIC nanoseconds everywhere ([`monotonic_ns`]).
+//!
+//! Implementation notes (where the contract left a choice):
+//! - the loopback is lock-free on the hot path: a `ringbuf` SPSC queue per
+//!   direction and thread park/unpark for blocking receives (a mutex is taken
+//!   only when the receiving thread changes); see [`loopback`];
+//! - the SocketCAN bus creates the PF_CAN socket before resolving the
+//!   interface name, so a kernel without CAN is reported as
+//!   [`BusError::NoCanInKernel`] even when the interface does not exist
+//!   either; see [`socketcan_bus`].
 
+pub mod loopback;
+pub mod socketcan_bus;
+
+pub use loopback::{FaultFilter, LoopbackBus, LoopbackStats};
+pub use socketcan_bus::{SocketCanBus, SocketCanOptions, SocketCanStats};
 pub use vsc_proto::Frame;
 
 /// A received frame and when it arrived (kernel timestamp where the bus has
@@ -103,14 +117,65 @@ pub trait Bus: Send {
     }
 }
 
-/// CLOCK_MONOTONIC in nanoseconds.
+/// CLOCK_MONOTONIC in nanoseconds (the raw clock: comparable across
+/// processes, with the kernel's timers and with converted receive timestamps).
+///
+/// A vDSO read, no syscall and no allocation, so the RT path may call it.
 pub fn monotonic_ns() -> u64 {
-    use std::sync::OnceLock;
-    use std::time::Instant;
-    // Instant is CLOCK_MONOTONIC on Linux; anchor it once so values are
-    // comparable within the process (kernel timestamps are converted to the
-    // same base by the socketcan implementation).
-    static ANCHOR: OnceLock<Instant> = OnceLock::new();
-    let a = *ANCHOR.get_or_init(Instant::now);
-    a.elapsed().as_nanos() as u64
+    clock_ns(nix::time::ClockId::CLOCK_MONOTONIC)
+}
+
+/// Sets the calling thread's timer slack to 1 ns, so that deadline waits
+/// ([`Bus::recv_until`]) wake on time instead of up to 50 us late (the
+/// default slack of a non-RT thread, as long as a 20 kHz period). RT
+/// (SCHED_FIFO) threads get no slack anyway. Call once per thread at start-up.
+pub fn set_min_timer_slack() -> Result<(), BusError> {
+    nix::sys::prctl::set_timerslack(1).map_err(|e| BusError::Io(e as i32))
+}
+
+/// CLOCK_REALTIME in nanoseconds (the clock of kernel socket timestamps).
+pub(crate) fn realtime_ns() -> u64 {
+    clock_ns(nix::time::ClockId::CLOCK_REALTIME)
+}
+
+fn clock_ns(id: nix::time::ClockId) -> u64 {
+    // clock_gettime fails only for an invalid clock id; these two always exist.
+    match nix::time::clock_gettime(id) {
+        Ok(t) => {
+            let s = u64::try_from(t.tv_sec()).unwrap_or(0);
+            let ns = u64::try_from(t.tv_nsec()).unwrap_or(0);
+            s.saturating_mul(1_000_000_000).saturating_add(ns)
+        }
+        Err(_) => 0,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn monotonic_clock_advances_and_matches_std_instant_rate() {
+        let t0 = monotonic_ns();
+        let i0 = std::time::Instant::now();
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        let dt = monotonic_ns() - t0;
+        let di = i0.elapsed().as_nanos() as u64;
+        assert!(dt >= 20_000_000, "slept 20 ms, clock moved {dt} ns");
+        // Instant is CLOCK_MONOTONIC too: both intervals agree to scheduling noise.
+        assert!(
+            dt.abs_diff(di) < 2_000_000,
+            "monotonic {dt} ns vs Instant {di} ns"
+        );
+    }
+
+    #[test]
+    fn if_name_is_truncated_to_ifnamsiz() {
+        assert_eq!(IfName::new("vcan0").as_str(), "vcan0");
+        assert_eq!(IfName::new("a_very_long_interface_name").as_str().len(), 15);
+        assert_eq!(
+            BusError::NoSuchInterface(IfName::new("can7")).to_string(),
+            "no CAN interface named can7"
+        );
+    }
 }

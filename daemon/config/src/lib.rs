@@ -8,10 +8,13 @@
 //!    the typed parameters of the controller ([`vsc_control::ControllerParams`]),
 //!    the plant ([`vsc_plant::PlantParams`]) and the simulation scenario.
 //!
+//! [`daemon`] validates the daemon's own tables (`[daemon]`, `[rt]`, `[bus]`).
+//!
 //! Every error names the key, the value and the accepted range
 //! ([`ConfigError`]). Every key is documented in `config/README.md` and in the
 //! example files of `config/`.
 
+pub mod daemon;
 pub mod raw;
 pub mod validate;
 

@@ -6,7 +6,9 @@
 
 use serde::Deserialize;
 
-/// A whole configuration file: `[plant]`, `[control]` and optionally `[scenario]`.
+/// A whole configuration file: `[plant]`, `[control]` and optionally
+/// `[scenario]` (for `vsc sim`) and the daemon's `[daemon]`, `[rt]`, `[bus]`
+/// (for `vscd`; programs that do not use a table ignore it).
 #[derive(Debug, Clone, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 pub struct RawFile {
@@ -22,6 +24,130 @@ pub struct RawFile {
     /// The simulated sequence, for `vsc sim`.
     #[serde(default)]
     pub scenario: Option<RawScenario>,
+    /// The daemon's run (`vscd`).
+    #[serde(default)]
+    pub daemon: Option<RawDaemon>,
+    /// The daemon's real-time thread (`vscd`).
+    #[serde(default)]
+    pub rt: Option<RawRt>,
+    /// The daemon's CAN bus (`vscd`).
+    #[serde(default)]
+    pub bus: Option<RawBus>,
+}
+
+/// `[daemon]`: identity, run length and the `--emulate` sequence of `vscd`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawDaemon {
+    /// Rig identifier shown in the status line and the summary.
+    #[serde(default = "d_rig_id")]
+    pub rig_id: String,
+    /// Run length \[s\]; 0 = until SIGINT/SIGTERM on a rig, the end of the
+    /// sequence under `--emulate`.
+    #[serde(default)]
+    pub duration_s: f64,
+    /// Initial DC-bus voltage of the emulated stage \[V\]; default the grid peak.
+    pub vo_init_v: Option<f64>,
+    /// Load the `--emulate` sequence connects \[ohm\] (960 W at 400 V).
+    #[serde(default = "d_load_ohm")]
+    pub load_ohm: f64,
+    /// When the `--emulate` sequence connects the load \[s\].
+    #[serde(default = "d_connect_s")]
+    pub connect_s: f64,
+    /// When the `--emulate` sequence disconnects the load \[s\].
+    #[serde(default = "d_disconnect_s")]
+    pub disconnect_s: f64,
+    /// Rate of the live status line on stderr \[Hz\] (0 = off).
+    #[serde(default = "d_status_hz")]
+    pub status_hz: f64,
+}
+
+impl Default for RawDaemon {
+    fn default() -> Self {
+        Self {
+            rig_id: d_rig_id(),
+            duration_s: 0.0,
+            vo_init_v: None,
+            load_ohm: d_load_ohm(),
+            connect_s: d_connect_s(),
+            disconnect_s: d_disconnect_s(),
+            status_hz: d_status_hz(),
+        }
+    }
+}
+
+/// `[rt]`: the real-time thread of `vscd`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawRt {
+    /// SCHED_FIFO priority 1..=99; 0 = stay on the normal scheduler.
+    #[serde(default = "d_priority")]
+    pub priority: u32,
+    /// CPU to pin the RT thread to; absent = no pinning.
+    pub cpu: Option<u32>,
+    /// Lock all current and future pages in memory (mlockall).
+    #[serde(default = "d_true")]
+    pub mlockall: bool,
+    /// "timer" (the daemon ticks on its own clock) or "sample" (each Samples
+    /// frame triggers a tick).
+    #[serde(default = "d_timing")]
+    pub timing: String,
+    /// Consecutive overrunning ticks that make a deadline fault (0 = never).
+    #[serde(default = "d_overrun_limit")]
+    pub overrun_limit: u32,
+}
+
+impl Default for RawRt {
+    fn default() -> Self {
+        Self {
+            priority: d_priority(),
+            cpu: None,
+            mlockall: true,
+            timing: d_timing(),
+            overrun_limit: d_overrun_limit(),
+        }
+    }
+}
+
+/// `[bus]`: the CAN bus of `vscd`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawBus {
+    /// SocketCAN interface name.
+    #[serde(default = "d_interface")]
+    pub interface: String,
+    /// CAN id base (message ids are base + offset).
+    #[serde(default = "d_base_id")]
+    pub base_id: u32,
+    /// Nominal bit rate \[bit/s\]; 0 = virtual (vcan, unlimited).
+    #[serde(default)]
+    pub bitrate: u32,
+    /// CAN FD data-phase bit rate \[bit/s\]; 0 = classic CAN.
+    #[serde(default)]
+    pub fd_data_bitrate: u32,
+    /// Ceiling of the planned bus load (0, 1].
+    #[serde(default = "d_max_bus_load")]
+    pub max_bus_load: f64,
+    /// Socket receive buffer \[bytes\].
+    #[serde(default = "d_rx_buffer_bytes")]
+    pub rx_buffer_bytes: u32,
+    /// Sampling periods without a fresh Samples frame before a CAN timeout.
+    #[serde(default = "d_can_timeout_periods")]
+    pub can_timeout_periods: u32,
+}
+
+impl Default for RawBus {
+    fn default() -> Self {
+        Self {
+            interface: d_interface(),
+            base_id: d_base_id(),
+            bitrate: 0,
+            fd_data_bitrate: 0,
+            max_bus_load: d_max_bus_load(),
+            rx_buffer_bytes: d_rx_buffer_bytes(),
+            can_timeout_periods: d_can_timeout_periods(),
+        }
+    }
 }
 
 /// `[plant]`: the converter and the grid.
@@ -225,4 +351,43 @@ fn d_true() -> bool {
 }
 fn d_model() -> String {
     "switched".into()
+}
+fn d_rig_id() -> String {
+    "vsc-hil".into()
+}
+fn d_load_ohm() -> f64 {
+    400.0 * 400.0 / 960.0
+}
+fn d_connect_s() -> f64 {
+    0.8
+}
+fn d_disconnect_s() -> f64 {
+    1.6
+}
+fn d_status_hz() -> f64 {
+    4.0
+}
+fn d_priority() -> u32 {
+    80
+}
+fn d_timing() -> String {
+    "sample".into()
+}
+fn d_overrun_limit() -> u32 {
+    100
+}
+fn d_interface() -> String {
+    "vcan0".into()
+}
+fn d_base_id() -> u32 {
+    0x100
+}
+fn d_max_bus_load() -> f64 {
+    0.8
+}
+fn d_rx_buffer_bytes() -> u32 {
+    1 << 20
+}
+fn d_can_timeout_periods() -> u32 {
+    200
 }

@@ -138,6 +138,8 @@ pub struct Controller {
     dc: DcBus,
     cur: CurrentLoop,
     tick: u64,
+    /// `tick % voltage_divider`, kept by counting (no division per tick).
+    tick_phase: u32,
     enabled: bool,
     vo_ref: f64,
     q_ref: f64,
@@ -190,6 +192,7 @@ impl Controller {
             dc,
             cur,
             tick: 0,
+            tick_phase: 0,
             enabled: false,
             vo_ref: p.vo_ref_v,
             q_ref: p.q_ref_var,
@@ -213,8 +216,11 @@ impl Controller {
     pub fn step(&mut self, s: &Samples) -> Duty {
         let k = self.tick;
         self.tick = self.tick.wrapping_add(1);
-        let divider = u64::from(self.params.voltage_divider.max(1));
-        let voltage_tick = k.is_multiple_of(divider);
+        let voltage_tick = self.tick_phase == 0;
+        self.tick_phase += 1;
+        if self.tick_phase >= self.params.voltage_divider {
+            self.tick_phase = 0;
+        }
 
         let sample_ok = s.v_s.is_finite() && s.i_s.is_finite() && s.v_o.is_finite();
         self.pll.step(s.v_s);

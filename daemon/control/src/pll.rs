@@ -45,12 +45,33 @@
 //!
 //! A non-finite sample is skipped: the SOGI and the integrator hold, theta
 //! coasts at the current frequency.
+//!
+//! Cost of a sample (it runs every tick): no libm call in steady state.
+//! - `(cos, sin)` of the estimated angle is a unit phasor rotated each sample
+//!   by `exp(j w Ts)`, from the series of [`fast::versin_sin`] (exact to
+//!   rounding for `|w Ts| <= 1/4`, libm beyond). Each rotation adds at most a
+//!   few ulp of magnitude and phase error, so the phasor is re-derived from
+//!   `theta` by `sin_cos` every [`RESYNC_TICKS`] samples, which bounds the
+//!   drift to < 1e-12 (tested); between resyncs `sin_cos()` and `theta()`
+//!   agree to that bound, not to the last bit.
+//! - the phase detector's atan2 is [`fast::atan2`] (the series of atan,
+//!   exact to rounding, for errors up to 3.6 deg; libm beyond);
+//! - the SOGI's prewarped Tustin step is solved in closed form and written
+//!   with `sin` and `1 - cos` of `w Ts` (the same series) instead of
+//!   `tan(w Ts / 2)`: one division per retune instead of a `tan` and two
+//!   divisions per sample;
+//! - theta is wrapped by adding or subtracting 2 pi (no `fmod`).
 
 use crate::TAU;
 use crate::controller::{ControlError, PllParams};
+use crate::pr::fast;
 
 /// Capacity of the V1 moving-average window \[samples\].
 pub const MAF_MAX: usize = 2048;
+
+/// Samples between two re-derivations of the rotated phasor from `theta`
+/// (50 ms at 20 kHz).
+pub const RESYNC_TICKS: u32 = 1000;
 
 const SOGI_K: f64 = core::f64::consts::SQRT_2;
 const PLL_FN_HZ: f64 = 25.0;
@@ -72,12 +93,19 @@ pub struct Pll {
     vb: f64,
     v_prev: f64,
     sogi_omega: f64,
-    sogi_p: f64,
+    /// The Tustin step for `sogi_omega`: `sin(w Ts)`, `cos(w Ts)`,
+    /// `(k/2) sin(w Ts)`, `(k/2)(1 - cos(w Ts))` and `1 / (1 + (k/2) sin(w Ts))`
+    /// (see [`Pll::set_sogi_omega`]).
+    sogi_c: [f64; 5],
     // loop
     started: bool,
     start_count: u32,
     start_n: u32,
     theta_hat: f64,
+    /// `cos`, `sin` of `theta_hat`, rotated each sample (see the module doc).
+    cos_hat: f64,
+    sin_hat: f64,
+    since_sync: u32,
     theta_out: f64,
     /// cos and sin of `theta_out`, computed once per step for the Park
     /// transform and reused by the controller's current reference.
@@ -90,6 +118,8 @@ pub struct Pll {
     maf_idx: usize,
     maf_fill: usize,
     maf_sum: f64,
+    /// `1 / maf_n`.
+    maf_inv_n: f64,
     v1: f64,
     // lock
     err_f: f64,
@@ -97,6 +127,9 @@ pub struct Pll {
     lock_count: u32,
     lock_n: u32,
     locked: bool,
+    /// Lock and unlock limits of `|omega - omega_nom|` \[rad/s\] (5 and 7.5 Hz).
+    df_lock: f64,
+    df_unlock: f64,
 }
 
 impl Pll {
@@ -138,11 +171,14 @@ impl Pll {
             vb: 0.0,
             v_prev: 0.0,
             sogi_omega: 0.0,
-            sogi_p: 0.0,
+            sogi_c: [0.0, 1.0, 0.0, 0.0, 1.0],
             started: false,
             start_count: 0,
             start_n: (start_s / ts).ceil() as u32,
             theta_hat: 0.0,
+            cos_hat: 1.0,
+            sin_hat: 0.0,
+            since_sync: 0,
             theta_out: 0.0,
             cos_out: 1.0,
             sin_out: 0.0,
@@ -152,21 +188,72 @@ impl Pll {
             maf_idx: 0,
             maf_fill: 0,
             maf_sum: 0.0,
+            maf_inv_n: 1.0 / maf_n.max(1.0),
             v1: 0.0,
             err_f: core::f64::consts::PI,
             err_a: (-ts / ERR_FILTER_S).exp(),
             lock_count: 0,
             lock_n: (0.5 / p.grid_freq_hz / ts).round() as u32,
             locked: false,
+            df_lock: 5.0 * TAU,
+            df_unlock: 7.5 * TAU,
         };
         pll.set_sogi_omega(omega_nom);
         Ok(pll)
     }
 
+    /// Retunes the SOGI to `w`: the Tustin step of [`Pll::sogi`] (prewarp
+    /// `p = tan(x)`, `x = w Ts / 2`) solved once into a matrix.
+    ///
+    /// Its entries are ratios of polynomials in p over `det = 1 + k p + p^2`;
+    /// multiplied through by `cos^2 x` they become functions of `2x = w Ts`:
+    /// `det cos^2 x = 1 + (k/2) sin 2x`, `(1 -+ k p - p^2) cos^2 x =
+    /// cos 2x -+ (k/2) sin 2x`, `2 p cos^2 x = sin 2x`, `k p cos^2 x =
+    /// (k/2) sin 2x`, `k p^2 cos^2 x = (k/2)(1 - cos 2x)`. So the retune needs
+    /// `sin` and `1 - cos` of `w Ts` ([`fast::versin_sin`]) and one division,
+    /// which [`Pll::sogi_step`] applies after the numerators (the division
+    /// runs beside them rather than before them on the loop's chain).
     fn set_sogi_omega(&mut self, w: f64) {
         if w != self.sogi_omega {
             self.sogi_omega = w;
-            self.sogi_p = (0.5 * w * self.ts).tan();
+            let (vc, sn) = fast::versin_sin(w * self.ts);
+            let hk = 0.5 * SOGI_K;
+            let ks = hk * sn;
+            self.sogi_c = [sn, 1.0 - vc, ks, hk * vc, 1.0 / (1.0 + ks)];
+        }
+    }
+
+    /// The SOGI state after one Tustin step from `(va, vb)` with input sum
+    /// `u = v[k] + v[k-1]`.
+    #[inline(always)]
+    fn sogi_step(&self, va: f64, vb: f64, u: f64) -> (f64, f64) {
+        let [sn, c, ks, kvc, inv] = self.sogi_c;
+        (
+            ((c - ks) * va - sn * vb + ks * u) * inv,
+            (sn * va + (c + ks) * vb + kvc * u) * inv,
+        )
+    }
+
+    /// `(cos, sin)` of `theta_hat` from scratch.
+    fn resync(&mut self) {
+        (self.sin_hat, self.cos_hat) = self.theta_hat.sin_cos();
+        self.since_sync = 0;
+    }
+
+    /// `theta_hat += w Ts` (wrapped), its phasor rotated along.
+    fn advance(&mut self, w: f64) {
+        let a = w * self.ts;
+        self.theta_hat = wrap(self.theta_hat + a);
+        self.since_sync += 1;
+        if self.since_sync >= RESYNC_TICKS {
+            self.resync();
+        } else {
+            // z exp(j a) = z - z (1 - cos a) + j z sin a: small corrections
+            // added to the phasor, the most accurate form.
+            let (vc, sn) = fast::versin_sin(a);
+            let (c, s) = (self.cos_hat, self.sin_hat);
+            self.cos_hat = c - (c * vc + s * sn);
+            self.sin_hat = s + (c * sn - s * vc);
         }
     }
 
@@ -174,8 +261,8 @@ impl Pll {
     pub fn step(&mut self, v_s: f64) {
         if !v_s.is_finite() {
             self.theta_out = self.theta_hat;
-            (self.sin_out, self.cos_out) = self.theta_out.sin_cos();
-            self.theta_hat = wrap(self.theta_hat + self.omega() * self.ts);
+            (self.sin_out, self.cos_out) = (self.sin_hat, self.cos_hat);
+            self.advance(self.omega());
             return;
         }
         self.sogi(v_s);
@@ -193,11 +280,12 @@ impl Pll {
             if self.start_count >= self.start_n {
                 self.started = true;
                 self.theta_hat = self.vb.atan2(self.va);
+                self.resync();
             }
         }
 
         let mut w = self.omega_nom + self.omega_i;
-        let (s, c) = self.theta_hat.sin_cos();
+        let (s, c) = (self.sin_hat, self.cos_hat);
         if self.started {
             let vd = self.va * c + self.vb * s;
             let vq = -self.va * s + self.vb * c;
@@ -206,7 +294,7 @@ impl Pll {
             // half its half-cycle average (grid loss: the SOGI's decaying,
             // non-oscillating free response would drag the frequency away).
             let hold = amp < 0.05 * self.v1_nom || amp < 0.5 * self.v1;
-            let eps = if hold { 0.0 } else { vq.atan2(vd) };
+            let eps = if hold { 0.0 } else { fast::atan2(vq, vd) };
             self.omega_i = (self.omega_i + self.ki * self.ts * eps)
                 .clamp(-0.25 * self.omega_nom, 0.25 * self.omega_nom);
             w = (self.omega_nom + self.omega_i + self.kp * eps)
@@ -215,20 +303,20 @@ impl Pll {
         }
         self.theta_out = self.theta_hat;
         (self.sin_out, self.cos_out) = (s, c);
-        self.theta_hat = wrap(self.theta_hat + w * self.ts);
+        self.advance(w);
         self.set_sogi_omega(self.omega());
         self.update_lock();
     }
 
     /// Tustin step of the SOGI `v_a' = k w (v - v_a) - w v_b`, `v_b' = w v_a`.
+    ///
+    /// With `p = tan(w Ts / 2)`, `u = v[k] + v[k-1]` the trapezoidal rule
+    /// gives `(I - pM) x[k] = (I + pM) x[k-1] + k p [u, 0]` with
+    /// `M = [[-k, -1], [1, 0]]`; solved in closed form (det `1 + k p + p^2`),
+    /// the step is [`Pll::sogi_step`] with the coefficients
+    /// [`Pll::set_sogi_omega`] keeps.
     fn sogi(&mut self, v: f64) {
-        let p = self.sogi_p;
-        let kp = SOGI_K * p;
-        let det = 1.0 + kp + p * p;
-        let r1 = (1.0 - kp) * self.va - p * self.vb + kp * (v + self.v_prev);
-        let r2 = p * self.va + self.vb;
-        let va = (r1 - p * r2) / det;
-        let vb = (p * r1 + (1.0 + kp) * r2) / det;
+        let (va, vb) = self.sogi_step(self.va, self.vb, v + self.v_prev);
         if va.is_finite() && vb.is_finite() {
             self.va = va;
             self.vb = vb;
@@ -254,15 +342,23 @@ impl Pll {
             // Once per window: recompute the sum, so rounding cannot drift.
             self.maf_sum = self.maf.iter().take(n).sum();
         }
-        self.v1 = self.maf_sum / self.maf_fill.max(1) as f64;
+        self.v1 = if self.maf_fill >= n {
+            self.maf_sum * self.maf_inv_n
+        } else {
+            self.maf_sum / self.maf_fill.max(1) as f64
+        };
     }
 
     fn update_lock(&mut self) {
-        let df = (self.omega() - self.omega_nom).abs() / TAU;
-        let good =
-            self.started && self.err_f < LOCK_ERR_RAD && self.v1 > 0.5 * self.v1_nom && df < 5.0;
-        let bad =
-            !self.started || self.err_f > UNLOCK_ERR_RAD || self.v1 < 0.3 * self.v1_nom || df > 7.5;
+        let dw = (self.omega() - self.omega_nom).abs();
+        let good = self.started
+            && self.err_f < LOCK_ERR_RAD
+            && self.v1 > 0.5 * self.v1_nom
+            && dw < self.df_lock;
+        let bad = !self.started
+            || self.err_f > UNLOCK_ERR_RAD
+            || self.v1 < 0.3 * self.v1_nom
+            || dw > self.df_unlock;
         if self.locked {
             if bad {
                 self.locked = false;
@@ -336,13 +432,25 @@ impl Pll {
     }
 }
 
+/// `x` wrapped to (-pi, pi]: by one turn when that suffices (theta moves by
+/// a fraction of a turn per sample), `rem_euclid` otherwise.
 fn wrap(x: f64) -> f64 {
-    let y = x.rem_euclid(TAU);
-    if y > core::f64::consts::PI {
-        y - TAU
+    use core::f64::consts::PI;
+    if x > PI {
+        let y = x - TAU;
+        if y > -PI && y <= PI {
+            return y;
+        }
+    } else if x <= -PI {
+        let y = x + TAU;
+        if y > -PI && y <= PI {
+            return y;
+        }
     } else {
-        y
+        return x;
     }
+    let y = x.rem_euclid(TAU);
+    if y > PI { y - TAU } else { y }
 }
 
 #[cfg(test)]
@@ -438,6 +546,70 @@ mod tests {
             assert!((p.v1() - V1).abs() < 0.005 * V1);
             assert!((p.omega() / TAU - 50.0).abs() < 0.05);
         }
+    }
+
+    #[test]
+    fn rotated_phasor_stays_on_theta() {
+        // Through a lock, a frequency step and several resyncs, with
+        // harmonics in the phase error: the phasor the PLL hands out is
+        // cos/sin of its theta to 1e-12.
+        let mut p = pll();
+        let mut g = Grid::new(2.9);
+        g.harm = [(3.0, 0.015, 0.4), (5.0, 0.02, -1.1), (7.0, 0.015, 2.5)];
+        let mut worst = 0.0f64;
+        let n = 6 * RESYNC_TICKS as usize;
+        let mut check = |_: usize, p: &Pll, _: &Grid| {
+            let (s, c) = p.sin_cos();
+            let (s0, c0) = p.theta().sin_cos();
+            worst = worst.max((s - s0).abs()).max((c - c0).abs());
+        };
+        run(&mut p, &mut g, n, &mut check);
+        g.f = 51.5;
+        run(&mut p, &mut g, n, &mut check);
+        assert!(p.locked());
+        assert!(worst < 1e-12, "phasor drift {worst:e}");
+    }
+
+    #[test]
+    fn sogi_matrix_equals_the_tan_form() {
+        // The Tustin step as first written (p = tan(w Ts / 2), two
+        // divisions by det) against the sin / versine matrix, from 0.5 to
+        // 1.5 x nominal, at rates that take each branch of versin_sin.
+        for ts in [TS, 2e-4, 1e-3] {
+            let mut p = pll();
+            p.ts = ts;
+            for i in 0..=100 {
+                let w = TAU * 50.0 * (0.5 + 0.01 * f64::from(i));
+                p.set_sogi_omega(w);
+                let (va, vb, u) = (123.4, -287.6, 301.2);
+                let pp = (0.5 * w * ts).tan();
+                let kp = SOGI_K * pp;
+                let det = 1.0 + kp + pp * pp;
+                let r1 = (1.0 - kp) * va - pp * vb + kp * u;
+                let r2 = pp * va + vb;
+                let want = ((r1 - pp * r2) / det, (pp * r1 + (1.0 + kp) * r2) / det);
+                let got = p.sogi_step(va, vb, u);
+                let err = (got.0 - want.0).abs().max((got.1 - want.1).abs());
+                assert!(err < 1e-12, "w {w}, ts {ts}: {got:?} vs {want:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn wrap_is_the_principal_value() {
+        use core::f64::consts::PI;
+        for x in [
+            0.0, 1.0, -1.0, PI, -PI, 3.5, -3.5, 7.0, -7.0, 9.5, -9.5, 100.0, -1e6,
+        ] {
+            let y = wrap(x);
+            assert!(y > -PI && y <= PI, "wrap({x}) = {y}");
+            assert!(
+                ((x - y) / TAU - ((x - y) / TAU).round()).abs() < 1e-9,
+                "{x} {y}"
+            );
+        }
+        assert_eq!(wrap(1.25), 1.25);
+        assert_eq!(wrap(-PI), PI);
     }
 
     #[test]

@@ -81,6 +81,89 @@ impl Cplx {
     }
 }
 
+/// Elementary functions for the per-tick paths (PLL phasor rotation, SOGI
+/// retuning and phase detector, resonator retuning), exact to rounding.
+///
+/// The sample path needs `sin`, `cos` and `atan` of small arguments
+/// only (a grid-frequency angle per sample, `w Ts` ~ 0.016 rad at 50 Hz /
+/// 20 kHz; a phase error of a few degrees). There the truncated Taylor series
+/// below are exact to double precision (truncation bounds stated per
+/// function, all below 1e-17 relative, i.e. under a tenth of an ulp) and cost
+/// a handful of multiplications instead of a libm call; outside the stated
+/// range each function falls back to libm, so every finite argument is
+/// handled. The tests compare them with libm over and beyond their ranges.
+pub(crate) mod fast {
+    /// Upper |a| of the short series of [`versin_sin`].
+    pub(crate) const SHORT_RAD: f64 = 1.0 / 32.0;
+    /// Upper |a| of the long series of [`versin_sin`].
+    pub(crate) const LONG_RAD: f64 = 0.25;
+    /// Upper |y / x| (x > 0) of the series of [`atan2`]: 3.58 deg.
+    pub(crate) const ATAN_RATIO: f64 = 1.0 / 16.0;
+
+    /// `(1 - cos a, sin a)`, the versine without cancellation.
+    ///
+    /// - `|a| <= 1/32`: versine to a^8, sine to a^7; truncation relative to
+    ///   each value below `2 a^8 / 10! < 5e-19` and `a^8 / 9! < 3e-18`;
+    /// - `|a| <= 1/4`: versine to a^12, sine to a^11; truncation below
+    ///   `2 a^12 / 14! < 2e-18` and `a^12 / 13! < 1e-17`;
+    /// - otherwise libm (`1 - cos a = 2 sin^2(a/2)`).
+    #[inline]
+    pub(crate) fn versin_sin(a: f64) -> (f64, f64) {
+        let a2 = a * a;
+        if a.abs() <= SHORT_RAD {
+            // Estrin's scheme: this runs on the PLL's loop-carried chain.
+            let a4 = a2 * a2;
+            let vc =
+                a2 * ((0.5 - a2 * (1.0 / 24.0)) + a4 * ((1.0 / 720.0) - a2 * (1.0 / 40_320.0)));
+            let s = a * ((1.0 - a2 * (1.0 / 6.0)) + a4 * ((1.0 / 120.0) - a2 * (1.0 / 5040.0)));
+            (vc, s)
+        } else if a.abs() <= LONG_RAD {
+            let vc = a2
+                * 0.5
+                * (1.0
+                    - a2 * (1.0 / 12.0)
+                        * (1.0
+                            - a2 * (1.0 / 30.0)
+                                * (1.0
+                                    - a2 * (1.0 / 56.0)
+                                        * (1.0 - a2 * (1.0 / 90.0) * (1.0 - a2 * (1.0 / 132.0))))));
+            let s = a
+                * (1.0
+                    - a2 * (1.0 / 6.0)
+                        * (1.0
+                            - a2 * (1.0 / 20.0)
+                                * (1.0
+                                    - a2 * (1.0 / 42.0)
+                                        * (1.0 - a2 * (1.0 / 72.0) * (1.0 - a2 * (1.0 / 110.0))))));
+            (vc, s)
+        } else {
+            let sh = (0.5 * a).sin();
+            (2.0 * sh * sh, a.sin())
+        }
+    }
+
+    /// `atan2(y, x)`: for `x > 0` and `|y| <= x / 16` the series of
+    /// `atan(y / x)` to r^13 (alternating, truncation relative to the value
+    /// below `r^14 / 15 < 1e-18`), evaluated by Estrin's scheme (short
+    /// dependency chain); libm otherwise (and for NaN).
+    #[inline]
+    pub(crate) fn atan2(y: f64, x: f64) -> f64 {
+        if x > 0.0 && y.abs() <= ATAN_RATIO * x {
+            let r = y / x;
+            let z = r * r;
+            let z2 = z * z;
+            let z4 = z2 * z2;
+            let p01 = 1.0 - z * (1.0 / 3.0);
+            let p23 = (1.0 / 5.0) - z * (1.0 / 7.0);
+            let p45 = (1.0 / 9.0) - z * (1.0 / 11.0);
+            let p = p01 + z2 * p23 + z4 * (p45 + z2 * (1.0 / 13.0));
+            r * p
+        } else {
+            y.atan2(x)
+        }
+    }
+}
+
 /// One resonator, ZOH-exact (see the module doc).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Resonator {
@@ -129,12 +212,14 @@ impl Resonator {
             return;
         }
         self.omega = omega;
-        self.rc = th.cos();
-        self.rs = th.sin();
-        self.b1 = self.kr * self.rs / omega;
-        // 1 - cos(th) = 2 sin^2(th/2), without cancellation.
-        let sh = (0.5 * th).sin();
-        self.b2 = self.kr * 2.0 * sh * sh / omega;
+        // 1 - cos(th) straight from its series (no cancellation); the
+        // retuning runs at the voltage-loop rate, see [`fast`].
+        let (vc, sn) = fast::versin_sin(th);
+        self.rc = 1.0 - vc;
+        self.rs = sn;
+        let g = self.kr / omega;
+        self.b1 = g * sn;
+        self.b2 = g * vc;
     }
 
     /// Resonant frequency \[rad/s\].
@@ -292,10 +377,15 @@ impl Pr {
         }
     }
 
-    /// Moves the fundamental to `omega1` and the harmonics to their multiples.
+    /// Moves the fundamental to `omega1` and the active harmonics to their
+    /// multiples. Inactive resonators keep their frequency: they take no part
+    /// in the output or the response, and retuning them would cost the
+    /// sample path for nothing.
     pub fn set_omega(&mut self, omega1: f64) {
-        for (r, h) in self.res.iter_mut().zip(ORDERS) {
-            r.set_omega(omega1 * f64::from(h));
+        for ((r, h), on) in self.res.iter_mut().zip(ORDERS).zip(self.active) {
+            if on {
+                r.set_omega(omega1 * f64::from(h));
+            }
         }
     }
 
@@ -342,6 +432,42 @@ mod tests {
             [true, false, false, false],
             TS,
         )
+    }
+
+    /// Relative difference, with `tiny` as the floor of the scale.
+    fn rel(a: f64, b: f64, tiny: f64) -> f64 {
+        (a - b).abs() / b.abs().max(tiny)
+    }
+
+    #[test]
+    fn fast_functions_match_libm_to_rounding() {
+        // Both series tiers of versin_sin, the libm fallback beyond, and
+        // signs: at most 2 ulp (4.5e-16 relative) from libm everywhere.
+        let (mut w_s, mut w_vc) = (0.0f64, 0.0f64);
+        for k in -40_000..=40_000 {
+            let a = f64::from(k) * 1e-5; // +-0.4 rad
+            let (vc, sn) = fast::versin_sin(a);
+            let sh = (0.5 * a).sin();
+            w_s = w_s.max(rel(sn, a.sin(), 1e-300));
+            w_vc = w_vc.max(rel(vc, 2.0 * sh * sh, 1e-300));
+        }
+        assert!(
+            w_s < 4.5e-16 && w_vc < 4.5e-16,
+            "sin {w_s:e}, versin {w_vc:e}"
+        );
+        // atan2 on a grid of directions, across the series' edge (1/16) and
+        // far beyond (every quadrant), and for a range of magnitudes.
+        let mut w_a = 0.0f64;
+        for k in -20_000..=20_000 {
+            let phi = f64::from(k) * 1.6e-4; // +-3.2 rad
+            for m in [1e-3, 1.0, 325.0] {
+                let (y, x) = (m * phi.sin(), m * phi.cos());
+                w_a = w_a.max(rel(fast::atan2(y, x), y.atan2(x), 1e-300));
+            }
+        }
+        assert!(w_a < 4.5e-16, "atan2 {w_a:e}");
+        assert!(fast::atan2(f64::NAN, 1.0).is_nan() && fast::atan2(0.0, f64::NAN).is_nan());
+        assert_eq!(fast::atan2(0.0, 1.0), 0.0);
     }
 
     #[test]

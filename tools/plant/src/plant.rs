@@ -270,6 +270,20 @@ impl Plant {
             0.0
         };
         self.apply_due();
+        if duty.enable
+            && self.params.fidelity == Fidelity::Averaged
+            && self.tau == 0.0
+            && dt == self.ts
+            && self.next_event >= self.schedule.len()
+            && self.ts * self.inv_h_max * (1.0 - 1e-12) <= 1.0
+        {
+            // The averaged model's whole step is one segment and, with no
+            // event pending and h_max >= Ts, one RK4 substep: exactly what
+            // the loop below does in this case, without its bookkeeping.
+            self.substep_q(self.ts, m);
+            self.half_periods += 1;
+            return;
+        }
         let mut left = dt;
         while left > self.eps_t {
             let (bridge, seg_end) = self.segment(duty.enable, m);
@@ -367,8 +381,10 @@ impl Plant {
     #[inline]
     fn integrate(&mut self, h: f64, bridge: Bridge) {
         // The margin keeps an h that is a whole multiple of h_max from
-        // rounding up to one more substep.
-        let n = ((h * self.inv_h_max) * (1.0 - 1e-12)).ceil().max(1.0);
+        // rounding up to one more substep. The common case, a segment no
+        // longer than h_max, skips the `ceil` (a libm call on baseline x86-64).
+        let r = (h * self.inv_h_max) * (1.0 - 1e-12);
+        let n = if r <= 1.0 { 1.0 } else { r.ceil() };
         let hs = if n == 1.0 { h } else { h / n };
         for _ in 0..(n as u64) {
             match bridge {
@@ -508,6 +524,64 @@ impl Plant {
     /// `vs2` at the start, middle and end of the substep.
     #[inline(always)]
     fn rk4(&self, h: f64, q: f64, vs0: f64, vs1: f64, vs2: f64) -> X {
+        match self.load_model {
+            LoadModel::Open => self.rk4_linear(h, q, 0.0, vs0, vs1, vs2),
+            LoadModel::Conductance(g) => self.rk4_linear(h, q, g, vs0, vs1, vs2),
+            LoadModel::ConstantPower { .. } => self.rk4_general(h, q, vs0, vs1, vs2),
+        }
+    }
+
+    /// [`Plant::rk4`] for a linear load `i_load = g v` (open: g = 0): the
+    /// same classical RK4, arranged for a short dependency chain. With
+    /// `x' = J x + u(t)` (J constant over the substep, `u = [v_s / Ls, 0]`)
+    /// each stage `k_{j+1} = J (x + c_j k_j) + u_{j+1}` is `J x + u_{j+1}`,
+    /// computed up front, plus `c_j J k_j`, with `c_j J` folded into
+    /// constants: one multiply-add layer per stage instead of the
+    /// state update, the derivative and its scaling in series. The stage
+    /// states themselves only feed the energy integrals, off that chain.
+    /// Mathematically identical to the general form (rounding aside).
+    #[inline(always)]
+    fn rk4_linear(&self, h: f64, q: f64, g: f64, vs0: f64, vs1: f64, vs2: f64) -> X {
+        let (rs, inv_ls, inv_co) = (self.rs, self.inv_ls, self.inv_co);
+        // J = [[-a, -b], [c, -d]].
+        let (a, b, c, d) = (rs * inv_ls, q * inv_ls, q * inv_co, g * inv_co);
+        let x = self.x;
+        let hh = 0.5 * h;
+        let (ha, hb, hc, hd) = (hh * a, hh * b, hh * c, hh * d);
+        let (fa, fb, fc, fd) = (h * a, h * b, h * c, h * d);
+        let ji = -(a * x.i) - b * x.v;
+        let jv = c * x.i - d * x.v;
+        let (u0, u1, u2) = (vs0 * inv_ls, vs1 * inv_ls, vs2 * inv_ls);
+        let k1 = (u0 + ji, jv);
+        let k2 = (
+            (u1 + ji) - (ha * k1.0 + hb * k1.1),
+            jv + (hc * k1.0 - hd * k1.1),
+        );
+        let k3 = (
+            (u1 + ji) - (ha * k2.0 + hb * k2.1),
+            jv + (hc * k2.0 - hd * k2.1),
+        );
+        let k4 = (
+            (u2 + ji) - (fa * k3.0 + fb * k3.1),
+            jv + (fc * k3.0 - fd * k3.1),
+        );
+        // Stage states, for the energy integrands v_s i, Rs i^2, g v^2.
+        let (i2, v2) = (x.i + hh * k1.0, x.v + hh * k1.1);
+        let (i3, v3) = (x.i + hh * k2.0, x.v + hh * k2.1);
+        let (i4, v4) = (x.i + h * k3.0, x.v + h * k3.1);
+        let h6 = h * (1.0 / 6.0);
+        X {
+            i: x.i + h6 * (k1.0 + 2.0 * (k2.0 + k3.0) + k4.0),
+            v: x.v + h6 * (k1.1 + 2.0 * (k2.1 + k3.1) + k4.1),
+            eg: x.eg + h6 * (vs0 * x.i + 2.0 * vs1 * (i2 + i3) + vs2 * i4),
+            er: x.er + h6 * rs * (x.i * x.i + 2.0 * (i2 * i2 + i3 * i3) + i4 * i4),
+            el: x.el + h6 * g * (x.v * x.v + 2.0 * (v2 * v2 + v3 * v3) + v4 * v4),
+        }
+    }
+
+    /// [`Plant::rk4`] for any load (the constant-power one is nonlinear).
+    #[inline(always)]
+    fn rk4_general(&self, h: f64, q: f64, vs0: f64, vs1: f64, vs2: f64) -> X {
         let (rs, inv_ls, inv_co, load) = (self.rs, self.inv_ls, self.inv_co, self.load_model);
         let f = |i: f64, v: f64, vs: f64| {
             let il = load.current(v);

@@ -7,6 +7,10 @@
 //! 3. the controller computes the duty from those samples;
 //! 4. the plant advances to t_{k+1} with the duty computed in period k - 1.
 //!
+//! 3 and 4 do not depend on each other, and the loop issues 4 first (see
+//! there). [`run_with`] can skip recording the waveforms ([`RunOptions`]);
+//! the report is the same either way.
+//!
 //! PWM is enabled once the PLL reports lock (until then the bridge is a diode
 //! rectifier), which stands in for the supervisor's WaitGrid state.
 
@@ -133,29 +137,76 @@ impl From<&Harmonics> for HarmonicSummary {
     }
 }
 
-/// Run the scenario of `cfg`.
+/// What [`run_with`] records besides the report.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RunOptions {
+    /// Record every waveform at every period ([`Waveforms`] complete, as
+    /// [`run`] returns it). When false only the samples the report needs are
+    /// kept internally (the bus voltage over the whole run for the step
+    /// metrics, and v_s, i_s, i_p,ref over the analysis window) and the
+    /// returned [`Waveforms`] has `dt` set and every series empty. The report
+    /// is the same either way, figure for figure (same samples, same
+    /// arithmetic); only `wall_s` and `realtime_factor` differ.
+    pub record_waveforms: bool,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        RunOptions {
+            record_waveforms: true,
+        }
+    }
+}
+
+/// Run the scenario of `cfg`, recording every waveform.
 pub fn run(cfg: &SimConfig) -> Result<(SimReport, Waveforms), SimError> {
+    run_with(cfg, &RunOptions::default())
+}
+
+/// Run the scenario of `cfg` with `opts` (see [`RunOptions`]).
+pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Waveforms), SimError> {
     let sc = cfg.scenario.as_ref().ok_or(SimError::NoScenario)?;
     let mut ctl = Controller::new(&cfg.controller)?;
     let mut plant = Plant::new(&cfg.plant, sc.vo_init_v, Load::Open, Schedule::empty())?;
     let dt = 1.0 / cfg.controller.f_sample_hz;
     let n = (sc.duration_s / dt).round() as usize;
+    let record = opts.record_waveforms;
+
+    // The analysis window: a whole number of grid cycles ending at its end.
+    let f_grid = cfg.plant.grid.f_hz;
+    let [wa, wb] = sc.analysis_window_s;
+    let cycles = ((wb - wa) * f_grid).round() as usize;
+    let per_cycle = (1.0 / (f_grid * dt)).round() as usize;
+    let i1 = ((wb * 1.0 / dt).round() as usize).min(n);
+    let i0 = i1.saturating_sub(cycles * per_cycle);
 
     let mut w = Waveforms {
         dt,
         ..Default::default()
     };
-    for v in [
-        &mut w.t,
-        &mut w.v_s,
-        &mut w.i_s,
-        &mut w.v_o,
-        &mut w.ip_ref,
-        &mut w.iq_ref,
-        &mut w.is_ref,
-        &mut w.m,
-    ] {
-        v.reserve_exact(n);
+    if record {
+        for v in [
+            &mut w.t,
+            &mut w.v_s,
+            &mut w.i_s,
+            &mut w.ip_ref,
+            &mut w.iq_ref,
+            &mut w.is_ref,
+            &mut w.m,
+        ] {
+            v.reserve_exact(n);
+        }
+    }
+    // The bus voltage is needed over the whole run (step metrics); without
+    // recording, v_s, i_s and i_p,ref only over the window [i0, i1).
+    let mut v_o = Vec::with_capacity(n);
+    let mut win_v_s = Vec::new();
+    let mut win_i_s = Vec::new();
+    let mut win_ip_ref = Vec::new();
+    if !record {
+        for v in [&mut win_v_s, &mut win_i_s, &mut win_ip_ref] {
+            v.reserve_exact(i1 - i0);
+        }
     }
     // Sample index at which each event takes effect, and the Vo_ref then.
     let mut event_idx = Vec::with_capacity(sc.events.len());
@@ -183,27 +234,35 @@ pub fn run(cfg: &SimConfig) -> Result<(SimReport, Waveforms), SimError> {
             next_event += 1;
         }
         let s = plant.sample();
+        // The plant's step over this period uses the duty of the previous
+        // one, so it does not wait for the controller: issued first, the two
+        // dependency chains (RK4 and the PLL loop) overlap in the CPU.
+        plant.step(pending, dt);
         let d = ctl.step(&s);
         let st = ctl.internals();
         if !st.enabled && st.locked {
             ctl.set_enabled(true);
         }
-        w.t.push(t);
-        w.v_s.push(s.v_s);
-        w.i_s.push(s.i_s);
-        w.v_o.push(s.v_o);
-        w.ip_ref.push(st.ip_ref);
-        w.iq_ref.push(st.iq_ref);
-        w.is_ref.push(st.is_ref);
-        w.m.push(d.m);
-        plant.step(pending, dt);
+        v_o.push(s.v_o);
+        if record {
+            w.t.push(t);
+            w.v_s.push(s.v_s);
+            w.i_s.push(s.i_s);
+            w.ip_ref.push(st.ip_ref);
+            w.iq_ref.push(st.iq_ref);
+            w.is_ref.push(st.is_ref);
+            w.m.push(d.m);
+        } else if (i0..i1).contains(&k) {
+            win_v_s.push(s.v_s);
+            win_i_s.push(s.i_s);
+            win_ip_ref.push(st.ip_ref);
+        }
         pending = d;
     }
     let wall = start.elapsed().as_secs_f64();
 
-    let f_grid = cfg.plant.grid.f_hz;
     let half_cycle = (0.5 / (f_grid * dt)).round() as usize;
-    w.v_o_avg = metrics::moving_average(&w.v_o, half_cycle);
+    let v_o_avg = metrics::moving_average(&v_o, half_cycle);
 
     // Load steps: each measured until the next load step.
     let loads: Vec<_> = event_idx
@@ -213,7 +272,7 @@ pub fn run(cfg: &SimConfig) -> Result<(SimReport, Waveforms), SimError> {
     let mut load_steps = Vec::with_capacity(loads.len());
     for (j, (k, _, vo_ref)) in loads.iter().enumerate() {
         let end = loads.get(j + 1).map_or(n, |(k2, _, _)| *k2);
-        let mut m = metrics::step_metrics(&w.v_o_avg, dt, *k, end, *vo_ref, 0.005);
+        let mut m = metrics::step_metrics(&v_o_avg, dt, *k, end, *vo_ref, 0.005);
         m.t_s = *k as f64 * dt;
         load_steps.push(m);
     }
@@ -230,13 +289,18 @@ pub fn run(cfg: &SimConfig) -> Result<(SimReport, Waveforms), SimError> {
             .map(|(j, _)| load_steps[j])
     });
 
-    let [wa, wb] = sc.analysis_window_s;
-    let cycles = ((wb - wa) * f_grid).round() as usize;
-    let per_cycle = (1.0 / (f_grid * dt)).round() as usize;
-    let i1 = ((wb * 1.0 / dt).round() as usize).min(n);
-    let i0 = i1.saturating_sub(cycles * per_cycle);
-    let h = metrics::harmonics(&w.i_s[i0..i1], cycles);
-    let (p, q) = fundamental_powers(&w.v_s[i0..i1], &w.i_s[i0..i1], cycles);
+    let (win_v_s, win_i_s, win_ip_ref, win_v_o) = if record {
+        (
+            &w.v_s[i0..i1],
+            &w.i_s[i0..i1],
+            &w.ip_ref[i0..i1],
+            &v_o[i0..i1],
+        )
+    } else {
+        (&win_v_s[..], &win_i_s[..], &win_ip_ref[..], &v_o[i0..i1])
+    };
+    let h = metrics::harmonics(win_i_s, cycles);
+    let (p, q) = fundamental_powers(win_v_s, win_i_s, &h, cycles);
 
     let report = SimReport {
         name: cfg.name.clone(),
@@ -255,25 +319,28 @@ pub fn run(cfg: &SimConfig) -> Result<(SimReport, Waveforms), SimError> {
         disconnect,
         analysis_window_s: [i0 as f64 * dt, i1 as f64 * dt],
         harmonics: HarmonicSummary::from(&h),
-        mean_ip_ref_a: metrics::mean(&w.ip_ref[i0..i1]),
-        vo_mean_v: metrics::mean(&w.v_o[i0..i1]),
-        vo_ripple_pp_v: metrics::peak_to_peak(&w.v_o[i0..i1]),
+        mean_ip_ref_a: metrics::mean(win_ip_ref),
+        vo_mean_v: metrics::mean(win_v_o),
+        vo_ripple_pp_v: metrics::peak_to_peak(win_v_o),
         grid_p_w: p,
         grid_q_var: q,
         simulated_s: n as f64 * dt,
         wall_s: wall,
         realtime_factor: n as f64 * dt / wall.max(1e-9),
     };
+    if record {
+        w.v_o = v_o;
+        w.v_o_avg = v_o_avg;
+    }
     Ok((report, w))
 }
 
 /// Active power (mean of v i) and fundamental reactive power supplied to the
 /// grid (V1 I1 sin(phi_i - phi_v) / 2, positive for a leading current) over a
-/// whole number of cycles.
-fn fundamental_powers(v: &[f64], i: &[f64], cycles: usize) -> (f64, f64) {
+/// whole number of cycles; `hi` is `metrics::harmonics(i, cycles)`.
+fn fundamental_powers(v: &[f64], i: &[f64], hi: &Harmonics, cycles: usize) -> (f64, f64) {
     let p = metrics::mean(&v.iter().zip(i).map(|(a, b)| a * b).collect::<Vec<_>>());
     let hv = metrics::harmonics(v, cycles);
-    let hi = metrics::harmonics(i, cycles);
     let q = 0.5
         * hv.fundamental_peak
         * hi.fundamental_peak

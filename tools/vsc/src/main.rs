@@ -4,12 +4,15 @@
 //!   Table 2 row for a configuration; `vsc design --sweep` writes Figs. 6-10;
 //! - `vsc sim SCENARIO.toml` runs the software-in-the-loop simulation and
 //!   writes waveforms (CSV) and plots (SVG) like Figs. 11 and 12;
+//! - `vsc bus-load CONFIG` computes the worst-case CAN load of the loop's
+//!   traffic and refuses a configuration above its budget;
 //! - `vsc repro` runs the paper's design examples and prints the
 //!   reproduction tables of the README.
 //!
 //! Every subcommand takes `--json` to print its result as JSON on stdout.
 //! Errors go to stderr with a non-zero exit (see the README's exit codes).
 
+mod busload_cmd;
 mod design_cmd;
 mod plots;
 mod repro;
@@ -67,6 +70,15 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Worst-case CAN bus load of CONFIG's loop traffic ([bus] and
+    /// control.f_sample_hz); fails when above bus.max_bus_load.
+    BusLoad {
+        /// Configuration file (TOML).
+        config: PathBuf,
+        /// Print JSON on stdout.
+        #[arg(long)]
+        json: bool,
+    },
     /// Run design examples 1-4 (and Table 6's grid and Q scenarios) and print
     /// the paper-versus-measured tables.
     Repro {
@@ -96,6 +108,7 @@ fn main() -> ExitCode {
             json,
         } => sim_cmd::run(scenario.as_deref(), &out, model.as_deref(), no_files, json),
         Cmd::Repro { config_dir, json } => repro::run(&config_dir, json),
+        Cmd::BusLoad { config, json } => busload_cmd::run(&config, json),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

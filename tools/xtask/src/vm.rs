@@ -310,13 +310,53 @@ fn test_binary_from_message(msg: &serde_json::Value) -> Option<TestBinary> {
     })
 }
 
+/// Builds binary `bin` of `package` (dev profile) and returns its path.
+pub fn build_binary(opts: &VmOptions, package: &str, bin: &str) -> Result<PathBuf> {
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let out = Command::new(cargo)
+        .current_dir(&opts.root)
+        .args(["build", "--message-format=json-render-diagnostics", "-p"])
+        .arg(package)
+        .args(["--bin", bin])
+        .stderr(Stdio::inherit())
+        .output()
+        .with_context(|| format!("running cargo build -p {package} --bin {bin}"))?;
+    ensure!(
+        out.status.success(),
+        "building {package} --bin {bin} failed ({})",
+        out.status
+    );
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .find_map(|m| binary_from_message(&m, bin))
+        .with_context(|| format!("cargo reported no executable for {package} --bin {bin}"))
+}
+
+/// The executable of binary target `bin` from one cargo JSON message.
+fn binary_from_message(msg: &serde_json::Value, bin: &str) -> Option<PathBuf> {
+    if msg.get("reason")?.as_str()? != "compiler-artifact" {
+        return None;
+    }
+    let target = msg.get("target")?;
+    let is_bin = target
+        .get("kind")?
+        .as_array()?
+        .iter()
+        .any(|k| k.as_str() == Some("bin"));
+    if !is_bin || target.get("name")?.as_str()? != bin {
+        return None;
+    }
+    Some(PathBuf::from(msg.get("executable")?.as_str()?))
+}
+
 /// The vcan smoke tests: the integration-test executables of `vsc-vcan-tests`
 /// built with `--features vcan`, run single-threaded with output shown (the
-/// round-trip test prints its median). The library's unit tests need no vcan
-/// and run in the normal `cargo test`.
+/// round-trip test prints its median), plus [`emu_process_test`]. The
+/// library's unit tests need no vcan and run in the normal `cargo test`.
 pub fn smoke_tests(opts: &VmOptions) -> Result<Vec<GuestTest>> {
     let bins = build_test_binaries(opts, "vsc-vcan-tests", &["vcan"])?;
-    let tests: Vec<GuestTest> = bins
+    let mut tests: Vec<GuestTest> = bins
         .iter()
         .filter(|b| b.kind.iter().any(|k| k == "test"))
         .map(|b| {
@@ -330,7 +370,45 @@ pub fn smoke_tests(opts: &VmOptions) -> Result<Vec<GuestTest>> {
         !tests.is_empty(),
         "vsc-vcan-tests has no integration tests with --features vcan"
     );
+    let peer = bins
+        .iter()
+        .find(|b| b.name == "emu_lockstep")
+        .context("vsc-vcan-tests has no emu_lockstep test")?;
+    let emu = build_binary(opts, "vsc-emu", "vsc-emu")?;
+    tests.push(emu_process_test(opts, peer, &emu));
     Ok(tests)
+}
+
+/// Two processes on vcan: the `vsc-emu` binary in lockstep (example 2,
+/// base 0x500) and the `emu_lockstep` test binary's ignored
+/// `controller_process_drives_the_vsc_emu_binary` as its controller, which
+/// checks the frames against the reference loop. The emulator is then
+/// stopped with SIGTERM and must exit 0 and print its counters.
+pub fn emu_process_test(opts: &VmOptions, peer: &TestBinary, emu: &Path) -> GuestTest {
+    let config = opts.root.join("config/example2.toml");
+    let script = format!(
+        r#"out="$VSC_RUN_DIR/vsc-emu.out"
+{peer} --ignored --exact controller_process_drives_the_vsc_emu_binary --nocapture &
+peer_pid=$!
+# The controller listens first, so it sees Samples 0.
+sleep 2
+{emu} --interface "$VSC_VCAN_IF" --clock lockstep --config {config} --base 0x500     --pwm-timeout-ms 5000 >"$out" 2>&1 &
+emu_pid=$!
+peer_rc=0
+wait $peer_pid || peer_rc=$?
+kill -TERM $emu_pid
+emu_rc=0
+wait $emu_pid || emu_rc=$?
+cat "$out"
+echo "controller exit $peer_rc, vsc-emu exit $emu_rc after SIGTERM"
+[ $peer_rc -eq 0 ] && [ $emu_rc -eq 0 ] && grep -q '^vsc-emu: periods' "$out""#,
+        peer = sh_quote(peer.path.as_os_str()),
+        emu = sh_quote(emu.as_os_str()),
+        config = sh_quote(config.as_os_str()),
+    );
+    GuestTest::shell("vsc_emu_process", script, Duration::from_secs(90))
+        .with_env("CARGO_MANIFEST_DIR", &peer.manifest_dir)
+        .in_dir(&peer.manifest_dir)
 }
 
 /// Runs `tests` on a vcan interface, natively or in the microVM, prints one

@@ -1,0 +1,370 @@
+//! Validation of the daemon's tables (`[daemon]`, `[rt]`, `[bus]`) into the
+//! typed settings `vscd` runs with.
+//!
+//! Invariant: a [`DaemonFile`] that exists is fully valid: its [`Rig`] passed
+//! [`validate_rig`], every daemon value is inside its documented range, and
+//! the `--emulate` sequence is in time order inside the run. The CAN
+//! bus-load budget needs the wire format and is checked by `vscd` itself
+//! (vsc-proto's `check_loop_rate`), after this.
+//!
+//! The `[scenario]` table is accepted (so a design example is also a daemon
+//! configuration) but the daemon does not use it.
+
+use std::path::Path;
+
+use crate::raw::{RawBus, RawDaemon, RawFile, RawRt};
+use crate::validate::{ConfigError, Rig, validate_rig};
+
+/// Highest CAN id base that leaves room for the highest message offset
+/// (0x20, EmuCommand) in the 11-bit id space; vsc-proto's `CanBase::new`
+/// checks the same bound.
+pub const MAX_BASE_ID: u32 = 0x7FF - 0x20;
+
+/// How the real-time loop is paced.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Timing {
+    /// The daemon ticks on its own clock (absolute-time sleeps at the base
+    /// rate) and uses the newest sample.
+    Timer,
+    /// Each Samples frame triggers a tick; deadlines run from its receive time.
+    Sample,
+}
+
+/// `[daemon]`, validated.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DaemonParams {
+    /// Rig identifier.
+    pub rig_id: String,
+    /// Run length \[s\]; `None` = until a signal (rig) or the sequence's end (`--emulate`).
+    pub duration_s: Option<f64>,
+    /// Initial bus voltage of the emulated stage \[V\].
+    pub vo_init_v: f64,
+    /// Load of the `--emulate` sequence \[ohm\].
+    pub load_ohm: f64,
+    /// Load connection time \[s\].
+    pub connect_s: f64,
+    /// Load disconnection time \[s\].
+    pub disconnect_s: f64,
+    /// Live status line rate \[Hz\]; 0 = off.
+    pub status_hz: f64,
+}
+
+impl DaemonParams {
+    /// Length of an `--emulate` run \[s\]: `duration_s`, or the
+    /// disconnection plus as long again as the load was on (at least 0.5 s),
+    /// so the recovery is recorded.
+    pub fn emulate_duration_s(&self) -> f64 {
+        self.duration_s
+            .unwrap_or_else(|| self.disconnect_s + (self.disconnect_s - self.connect_s).max(0.5))
+    }
+}
+
+/// `[rt]`, validated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RtParams {
+    /// SCHED_FIFO priority; `None` = normal scheduler.
+    pub priority: Option<u8>,
+    /// CPU to pin to.
+    pub cpu: Option<usize>,
+    /// mlockall(MCL_CURRENT | MCL_FUTURE).
+    pub mlockall: bool,
+    /// Pacing of the loop.
+    pub timing: Timing,
+    /// Consecutive overrunning ticks that make a deadline fault; 0 = never.
+    pub overrun_limit: u32,
+}
+
+/// `[bus]`, validated.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BusParams {
+    /// SocketCAN interface.
+    pub interface: String,
+    /// CAN id base.
+    pub base_id: u16,
+    /// Nominal bit rate \[bit/s\]; 0 = virtual.
+    pub bitrate: u32,
+    /// CAN FD data bit rate \[bit/s\]; 0 = classic.
+    pub fd_data_bitrate: u32,
+    /// Bus-load ceiling, (0, 1].
+    pub max_bus_load: f64,
+    /// Socket receive buffer \[bytes\].
+    pub rx_buffer_bytes: u32,
+    /// Sampling periods without a fresh sample before a CAN timeout.
+    pub can_timeout_periods: u32,
+}
+
+/// A validated daemon configuration file.
+#[derive(Clone, Debug)]
+pub struct DaemonFile {
+    /// Name (from the file, or the given default).
+    pub name: String,
+    /// Controller, design and plant (`[plant]`, `[control]`).
+    pub rig: Rig,
+    /// `[daemon]`.
+    pub daemon: DaemonParams,
+    /// `[rt]`.
+    pub rt: RtParams,
+    /// `[bus]`.
+    pub bus: BusParams,
+}
+
+fn out_of_range(key: &str, value: impl ToString, range: impl Into<String>) -> ConfigError {
+    ConfigError::OutOfRange {
+        key: key.to_string(),
+        value: value.to_string(),
+        range: range.into(),
+    }
+}
+
+fn within(key: &str, v: f64, lo: f64, hi: f64) -> Result<f64, ConfigError> {
+    if v.is_finite() && (lo..=hi).contains(&v) {
+        Ok(v)
+    } else {
+        Err(out_of_range(key, v, format!("{lo} ..= {hi}")))
+    }
+}
+
+/// Read and validate a daemon configuration file.
+pub fn load_daemon_file(path: &Path) -> Result<DaemonFile, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    parse_daemon_str(&text, &stem)
+}
+
+/// Parse and validate daemon configuration text.
+pub fn parse_daemon_str(text: &str, default_name: &str) -> Result<DaemonFile, ConfigError> {
+    let raw: RawFile = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+    validate_daemon(&raw, default_name)
+}
+
+/// Validate the daemon's view of a parsed file.
+pub fn validate_daemon(raw: &RawFile, default_name: &str) -> Result<DaemonFile, ConfigError> {
+    let rig = validate_rig(&raw.plant, &raw.control)?;
+    let v1_peak = rig.design.plant.v1_peak;
+    let daemon = daemon_params(&raw.daemon.clone().unwrap_or_default(), v1_peak)?;
+    let rt = rt_params(&raw.rt.clone().unwrap_or_default())?;
+    let bus = bus_params(&raw.bus.clone().unwrap_or_default())?;
+    Ok(DaemonFile {
+        name: raw.name.clone().unwrap_or_else(|| default_name.to_string()),
+        rig,
+        daemon,
+        rt,
+        bus,
+    })
+}
+
+fn daemon_params(d: &RawDaemon, v1_peak: f64) -> Result<DaemonParams, ConfigError> {
+    if d.rig_id.is_empty() || d.rig_id.len() > 64 || d.rig_id.chars().any(char::is_control) {
+        return Err(out_of_range(
+            "daemon.rig_id",
+            format!("{:?}", d.rig_id),
+            "1 ..= 64 printable characters",
+        ));
+    }
+    let duration = within("daemon.duration_s", d.duration_s, 0.0, 1e7)?;
+    let vo_init_v = match d.vo_init_v {
+        Some(v) => within("daemon.vo_init_v", v, 0.0, 1000.0)?,
+        None => v1_peak,
+    };
+    let load_ohm = within("daemon.load_ohm", d.load_ohm, 1.0, 1310.0)?;
+    let connect_s = within("daemon.connect_s", d.connect_s, 0.0, 1e6)?;
+    let disconnect_s = within("daemon.disconnect_s", d.disconnect_s, 0.0, 1e6)?;
+    if disconnect_s <= connect_s {
+        return Err(out_of_range(
+            "daemon.disconnect_s",
+            disconnect_s,
+            format!("> daemon.connect_s = {connect_s}"),
+        ));
+    }
+    if duration > 0.0 && duration <= disconnect_s {
+        return Err(out_of_range(
+            "daemon.duration_s",
+            duration,
+            format!("0 (until the end of the sequence) or > daemon.disconnect_s = {disconnect_s}"),
+        ));
+    }
+    Ok(DaemonParams {
+        rig_id: d.rig_id.clone(),
+        duration_s: (duration > 0.0).then_some(duration),
+        vo_init_v,
+        load_ohm,
+        connect_s,
+        disconnect_s,
+        status_hz: within("daemon.status_hz", d.status_hz, 0.0, 50.0)?,
+    })
+}
+
+fn rt_params(r: &RawRt) -> Result<RtParams, ConfigError> {
+    let priority = match r.priority {
+        0 => None,
+        p @ 1..=99 => Some(p as u8),
+        p => {
+            return Err(out_of_range(
+                "rt.priority",
+                p,
+                "0 (normal scheduler) ..= 99",
+            ));
+        }
+    };
+    let cpu = match r.cpu {
+        Some(c) if c >= 1024 => return Err(out_of_range("rt.cpu", c, "0 ..= 1023")),
+        c => c.map(|c| c as usize),
+    };
+    let timing = match r.timing.as_str() {
+        "timer" => Timing::Timer,
+        "sample" => Timing::Sample,
+        other => {
+            return Err(out_of_range(
+                "rt.timing",
+                format!("\"{other}\""),
+                "\"timer\" or \"sample\"",
+            ));
+        }
+    };
+    if r.overrun_limit > 1_000_000 {
+        return Err(out_of_range(
+            "rt.overrun_limit",
+            r.overrun_limit,
+            "0 (never a fault) ..= 1000000",
+        ));
+    }
+    Ok(RtParams {
+        priority,
+        cpu,
+        mlockall: r.mlockall,
+        timing,
+        overrun_limit: r.overrun_limit,
+    })
+}
+
+fn bus_params(b: &RawBus) -> Result<BusParams, ConfigError> {
+    // IFNAMSIZ is 16 including the terminating NUL.
+    if b.interface.is_empty() || b.interface.len() > 15 || b.interface.contains(['/', ' ', '\0']) {
+        return Err(out_of_range(
+            "bus.interface",
+            format!("{:?}", b.interface),
+            "a network interface name of 1 ..= 15 characters without '/' or spaces",
+        ));
+    }
+    if b.base_id > MAX_BASE_ID {
+        return Err(out_of_range(
+            "bus.base_id",
+            format!("{:#05x}", b.base_id),
+            format!("0 ..= {MAX_BASE_ID:#05x} (base + 0x20 must be an 11-bit id)"),
+        ));
+    }
+    if b.bitrate != 0 && !(10_000..=1_000_000).contains(&b.bitrate) {
+        return Err(out_of_range(
+            "bus.bitrate",
+            b.bitrate,
+            "0 (virtual, vcan) or 10000 ..= 1000000 bit/s",
+        ));
+    }
+    if b.fd_data_bitrate != 0 {
+        if b.bitrate == 0 {
+            return Err(out_of_range(
+                "bus.fd_data_bitrate",
+                b.fd_data_bitrate,
+                "0 when bus.bitrate = 0 (a virtual bus has no data phase)",
+            ));
+        }
+        if !(b.bitrate..=8_000_000).contains(&b.fd_data_bitrate) {
+            return Err(out_of_range(
+                "bus.fd_data_bitrate",
+                b.fd_data_bitrate,
+                format!(
+                    "0 (classic CAN) or bus.bitrate = {} ..= 8000000 bit/s",
+                    b.bitrate
+                ),
+            ));
+        }
+    }
+    let max_bus_load = b.max_bus_load;
+    if !(max_bus_load.is_finite() && max_bus_load > 0.0 && max_bus_load <= 1.0) {
+        return Err(out_of_range(
+            "bus.max_bus_load",
+            max_bus_load,
+            "0 < load <= 1",
+        ));
+    }
+    if !(4096..=(64 << 20)).contains(&b.rx_buffer_bytes) {
+        return Err(out_of_range(
+            "bus.rx_buffer_bytes",
+            b.rx_buffer_bytes,
+            "4096 ..= 67108864",
+        ));
+    }
+    if !(2..=100_000).contains(&b.can_timeout_periods) {
+        return Err(out_of_range(
+            "bus.can_timeout_periods",
+            b.can_timeout_periods,
+            "2 ..= 100000",
+        ));
+    }
+    Ok(BusParams {
+        interface: b.interface.clone(),
+        base_id: b.base_id as u16,
+        bitrate: b.bitrate,
+        fd_data_bitrate: b.fd_data_bitrate,
+        max_bus_load,
+        rx_buffer_bytes: b.rx_buffer_bytes,
+        can_timeout_periods: b.can_timeout_periods,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const BASE: &str = "[control]\nnatural_freq_hz = 12.93\n";
+
+    fn err(extra: &str) -> String {
+        match parse_daemon_str(&format!("{BASE}{extra}"), "t") {
+            Ok(_) => panic!("accepted: {extra}"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn defaults_are_the_paper_sequence_on_vcan0() {
+        let f = parse_daemon_str(BASE, "t").expect("valid");
+        assert_eq!(f.bus.interface, "vcan0");
+        assert_eq!(f.bus.base_id, 0x100);
+        assert_eq!(f.rt.timing, Timing::Sample);
+        assert_eq!(f.rt.priority, Some(80));
+        assert!((f.daemon.vo_init_v - 230.0 * 2f64.sqrt()).abs() < 1e-9);
+        assert!((f.daemon.load_ohm - 166.667).abs() < 1e-3);
+        // Disconnect at 1.6 s plus the 0.8 s the load was on.
+        assert!((f.daemon.emulate_duration_s() - 2.4).abs() < 1e-12);
+    }
+
+    #[test]
+    fn errors_name_key_value_and_range() {
+        let e = err("[rt]\npriority = 120\n");
+        assert!(
+            e.contains("rt.priority") && e.contains("120") && e.contains("99"),
+            "{e}"
+        );
+        let e = err("[rt]\ntiming = \"fast\"\n");
+        assert!(e.contains("rt.timing") && e.contains("fast"), "{e}");
+        let e = err("[bus]\nbase_id = 0x7f0\n");
+        assert!(e.contains("bus.base_id") && e.contains("0x7f0"), "{e}");
+        let e = err("[bus]\nbitrate = 5\n");
+        assert!(e.contains("bus.bitrate") && e.contains("10000"), "{e}");
+        let e = err("[bus]\nmax_bus_load = 1.5\n");
+        assert!(e.contains("bus.max_bus_load") && e.contains("1.5"), "{e}");
+        let e = err("[daemon]\nconnect_s = 2.0\n");
+        assert!(
+            e.contains("daemon.disconnect_s") && e.contains("connect_s = 2"),
+            "{e}"
+        );
+        let e = err("[bus]\nspeed = 1\n");
+        assert!(e.contains("speed"), "{e}");
+    }
+}

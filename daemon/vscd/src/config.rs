@@ -1,0 +1,152 @@
+//! The daemon's configuration: the file (or the embedded default, design
+//! example 2) validated by `vsc_config::daemon`, then the CAN bus-load
+//! budget (vsc-proto) checked against the sampling rate.
+//!
+//! Invariant: a [`Settings`] that exists has a loop rate the configured bus
+//! carries under `bus.max_bus_load` (a virtual bus, bitrate 0, carries any).
+
+use std::path::Path;
+
+use vsc_config::ConfigError;
+use vsc_config::daemon::{DaemonFile, parse_daemon_str};
+use vsc_proto::{BaseError, Bitrate, BusLoad, BusLoadError, CanBase, check_loop_rate};
+
+/// The configuration `vscd --emulate` uses without a file: the content of
+/// `config/example2.toml` (design example 2 and the paper's sequence).
+pub const DEFAULT_CONFIG: &str = include_str!("../../../config/example2.toml");
+
+/// Name of the embedded default.
+pub const DEFAULT_NAME: &str = "example2 (embedded)";
+
+/// A configuration problem (exit code 2).
+#[derive(Debug, thiserror::Error)]
+pub enum SettingsError {
+    /// Parse or range error of the file (names key, value and range).
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The loop's traffic does not fit on the configured bus.
+    #[error("bus.bitrate = {bitrate}{fd}: {source}")]
+    BusLoad {
+        /// Nominal bit rate.
+        bitrate: u32,
+        /// ", bus.fd_data_bitrate = N" or empty.
+        fd: String,
+        /// The budget error (names the highest sampling rate that fits).
+        source: BusLoadError,
+    },
+    /// The CAN id base is outside the 11-bit space.
+    #[error("bus.base_id: {0}")]
+    Base(#[from] BaseError),
+}
+
+impl SettingsError {
+    /// The highest loop rate that fits, for a bus-load error \[Hz\].
+    pub fn max_rate_hz(&self) -> Option<f64> {
+        match self {
+            SettingsError::BusLoad {
+                source: BusLoadError::TooHigh { max_rate_hz, .. },
+                ..
+            } => Some(*max_rate_hz),
+            _ => None,
+        }
+    }
+}
+
+/// Everything the daemon runs with.
+#[derive(Clone, Debug)]
+pub struct Settings {
+    /// The validated file.
+    pub file: DaemonFile,
+    /// CAN id base.
+    pub base: CanBase,
+    /// The bus as the budget sees it.
+    pub bitrate: Bitrate,
+    /// Planned load of the loop's traffic (0 on a virtual bus).
+    pub bus_load: BusLoad,
+}
+
+impl Settings {
+    /// Sampling period \[ns\].
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.file.rig.controller.f_sample_hz).round() as u64
+    }
+}
+
+/// Reads and validates `path`, or the embedded default when `None`.
+pub fn load(path: Option<&Path>) -> Result<Settings, SettingsError> {
+    match path {
+        None => from_str(DEFAULT_CONFIG, DEFAULT_NAME),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|source| ConfigError::Io {
+                path: p.display().to_string(),
+                source,
+            })?;
+            let stem = p
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            from_str(&text, &stem)
+        }
+    }
+}
+
+/// Validates configuration text.
+pub fn from_str(text: &str, default_name: &str) -> Result<Settings, SettingsError> {
+    let file = parse_daemon_str(text, default_name)?;
+    let base = CanBase::new(file.bus.base_id)?;
+    let bitrate = Bitrate::from_rates(file.bus.bitrate, file.bus.fd_data_bitrate);
+    let bus_load = check_loop_rate(
+        bitrate,
+        file.rig.controller.f_sample_hz,
+        file.bus.max_bus_load,
+    )
+    .map_err(|source| SettingsError::BusLoad {
+        bitrate: file.bus.bitrate,
+        fd: if file.bus.fd_data_bitrate > 0 {
+            format!(", bus.fd_data_bitrate = {}", file.bus.fd_data_bitrate)
+        } else {
+            String::new()
+        },
+        source,
+    })?;
+    Ok(Settings {
+        file,
+        base,
+        bitrate,
+        bus_load,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_embedded_default_is_design_example_2_on_a_virtual_bus() {
+        let s = load(None).expect("embedded default is valid");
+        assert_eq!(s.file.name, "example2");
+        assert!((s.file.rig.design.omega_n / core::f64::consts::TAU - 12.93).abs() < 1e-9);
+        assert_eq!(s.bitrate, Bitrate::Virtual);
+        assert_eq!(s.bus_load.load, 0.0);
+        assert_eq!(s.period_ns(), 50_000);
+    }
+
+    #[test]
+    fn classic_1_mbit_refuses_20_khz_and_names_the_rate_that_fits() {
+        let text = format!("{DEFAULT_CONFIG}\n[bus]\nbitrate = 1000000\n");
+        let e = from_str(&text, "t").expect_err("20 kHz does not fit on 1 Mbit/s");
+        // 135-bit worst-case frames: (0.8 - 200 * 135e-6) / (2 * 135e-6) = 2863 Hz.
+        let max = e.max_rate_hz().expect("a bus-load error");
+        assert!((max - 2862.96).abs() < 0.1, "{max}");
+        let msg = e.to_string();
+        assert!(
+            msg.contains("bus.bitrate = 1000000") && msg.contains("2863 Hz"),
+            "{msg}"
+        );
+        // CAN FD 1/5 Mbit/s does not carry it either (about 7.1 kHz at 80 %).
+        let fd = format!("{DEFAULT_CONFIG}\n[bus]\nbitrate = 1000000\nfd_data_bitrate = 5000000\n");
+        let e = from_str(&fd, "t").expect_err("FD 1/5 does not carry 20 kHz");
+        let max = e.max_rate_hz().expect("a bus-load error");
+        assert!(max > 6_000.0 && max < 8_000.0, "{max}");
+    }
+}

@@ -1,0 +1,279 @@
+//! `vscd --emulate`: the daemon and the emulated power stage (`vsc-emu`) in
+//! one process over the in-process [`LoopbackBus`], with the paper's
+//! sequence played by a [`Sequencer`] on the stage's side of the bus.
+//!
+//! The sequencer is not on the RT thread: it wraps the emulator's bus end
+//! ([`StageSide`]) and slips `EmuCommand` frames into the emulator's receive
+//! stream when the stage's own sample clock reaches each event (load
+//! connection, disconnection). Timing the events by the samples the stage
+//! has sent, rather than by wall time, makes a lockstep run deterministic
+//! and keeps a realtime run's events on the plant's time axis. When the run
+//! length is reached it raises the daemon's stop flag.
+//!
+//! The emulator runs on its own thread (realtime clock by default,
+//! `--lockstep` for deterministic runs). In lockstep, wall-clock timeouts
+//! would only add nondeterminism, so the CAN timeout and the PWM watchdog
+//! are stretched to seconds and overruns never fault.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
+
+use vsc_bus::{Bus, BusError, LoopbackBus, RxFrame, monotonic_ns};
+use vsc_config::daemon::Timing;
+use vsc_emu::{EmuClock, EmuConfig, EmuStats, Emulator};
+use vsc_plant::Load;
+use vsc_proto::{CanBase, Counter, EmuCommand, MsgKind, encode};
+
+use crate::config::Settings;
+use crate::session::{self, RunReport, SessionError, SessionOptions};
+use crate::summary::StepEvent;
+
+/// Frames each direction of the in-process bus queues.
+const LOOPBACK_CAPACITY: usize = 1024;
+/// Lockstep: wall-clock timeouts long enough never to fire on a loaded box.
+const LOCKSTEP_TIMEOUT_NS: u64 = 2_000_000_000;
+
+/// One timed command of the sequence.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SeqEvent {
+    /// Plant time \[s\].
+    pub t_s: f64,
+    /// The whole desired emulator state from then on.
+    pub command: EmuCommand,
+}
+
+/// The paper's sequence (section 6): connect `load_ohm` at `connect_s`,
+/// disconnect at `disconnect_s`.
+pub fn paper_sequence(load_ohm: f64, connect_s: f64, disconnect_s: f64) -> Vec<SeqEvent> {
+    let on = EmuCommand {
+        load_connect: true,
+        load_resistance: load_ohm,
+        ..EmuCommand::default()
+    };
+    let off = EmuCommand {
+        load_connect: false,
+        ..on
+    };
+    vec![
+        SeqEvent {
+            t_s: connect_s,
+            command: on,
+        },
+        SeqEvent {
+            t_s: disconnect_s,
+            command: off,
+        },
+    ]
+}
+
+/// Plays timed `EmuCommand`s into the stage's receive stream.
+#[derive(Debug)]
+pub struct Sequencer {
+    events: Vec<SeqEvent>,
+    next: usize,
+    /// Sample sequence number from which event i acts (u64::MAX = not yet).
+    applied: Arc<Vec<AtomicU64>>,
+    counter: Counter,
+    dt_s: f64,
+    end_samples: u64,
+    stop_daemon: Arc<AtomicBool>,
+}
+
+impl Sequencer {
+    /// `events` in time order; the run ends after `duration_s` of samples.
+    pub fn new(
+        events: Vec<SeqEvent>,
+        dt_s: f64,
+        duration_s: f64,
+        stop_daemon: Arc<AtomicBool>,
+    ) -> Self {
+        let applied = Arc::new(events.iter().map(|_| AtomicU64::new(u64::MAX)).collect());
+        Self {
+            events,
+            next: 0,
+            applied,
+            counter: Counter::ZERO,
+            dt_s,
+            end_samples: (duration_s / dt_s).round() as u64,
+            stop_daemon,
+        }
+    }
+
+    /// Where each event took effect (sample sequence numbers).
+    pub fn applied(&self) -> Arc<Vec<AtomicU64>> {
+        Arc::clone(&self.applied)
+    }
+}
+
+/// The emulator's end of the bus with the sequencer in front of it.
+pub struct StageSide<B: Bus> {
+    inner: B,
+    base: CanBase,
+    seq: Sequencer,
+    samples_sent: u64,
+}
+
+impl<B: Bus> StageSide<B> {
+    /// Wraps `inner`.
+    pub fn new(inner: B, base: CanBase, seq: Sequencer) -> Self {
+        Self {
+            inner,
+            base,
+            seq,
+            samples_sent: 0,
+        }
+    }
+
+    /// The next due command as a frame: a command acts from the next sample
+    /// on, so it is due once that sample's time reaches the event's.
+    fn due(&mut self) -> Option<RxFrame> {
+        let ev = self.seq.events.get(self.seq.next)?;
+        let next_sample = self.samples_sent;
+        if self.samples_sent == 0 || (next_sample as f64 + 0.5) * self.seq.dt_s < ev.t_s {
+            return None;
+        }
+        let f = encode(&ev.command, self.seq.counter, self.base).frame;
+        self.seq.counter = self.seq.counter.next();
+        self.seq.applied[self.seq.next].store(next_sample, Relaxed);
+        self.seq.next += 1;
+        Some(RxFrame {
+            frame: f,
+            t_rx_ns: monotonic_ns(),
+        })
+    }
+}
+
+impl<B: Bus> Bus for StageSide<B> {
+    fn send(&mut self, f: &vsc_proto::Frame) -> Result<(), BusError> {
+        if f.id == self.base.id(MsgKind::Samples) {
+            self.samples_sent += 1;
+            if self.samples_sent > self.seq.end_samples {
+                self.seq.stop_daemon.store(true, Relaxed);
+            }
+        }
+        self.inner.send(f)
+    }
+
+    fn recv_until(&mut self, deadline_ns: u64) -> Result<Option<RxFrame>, BusError> {
+        if let Some(rx) = self.due() {
+            return Ok(Some(rx));
+        }
+        self.inner.recv_until(deadline_ns)
+    }
+}
+
+/// Options of an `--emulate` run.
+#[derive(Clone, Copy, Debug)]
+pub struct EmulateOptions {
+    /// Lockstep emulator clock (deterministic); realtime otherwise.
+    pub lockstep: bool,
+    /// Print the live status line.
+    pub status: bool,
+}
+
+/// What an `--emulate` run produced.
+#[derive(Debug)]
+pub struct EmulateReport {
+    /// The daemon's side.
+    pub run: RunReport,
+    /// The emulator's counters.
+    pub emu: EmuStats,
+}
+
+/// Runs the daemon against the emulator; `term` is the signal flag.
+pub fn run(
+    settings: &Settings,
+    opts: EmulateOptions,
+    term: Arc<AtomicBool>,
+) -> Result<EmulateReport, SessionError> {
+    let mut settings = settings.clone();
+    let f = &mut settings.file;
+    let period_ns = (1e9 / f.rig.controller.f_sample_hz).round() as u64;
+    let mut pwm_timeout_ns = u64::from(f.bus.can_timeout_periods) * period_ns;
+    let mut timeout_override = None;
+    if opts.lockstep {
+        // The stage waits for each answer: only sample timing can drive it.
+        f.rt.timing = Timing::Sample;
+        f.rt.overrun_limit = 0;
+        pwm_timeout_ns = LOCKSTEP_TIMEOUT_NS;
+        timeout_override = Some(LOCKSTEP_TIMEOUT_NS);
+    }
+    let dt = 1.0 / f.rig.controller.f_sample_hz;
+    let duration = f.daemon.emulate_duration_s();
+    let events = paper_sequence(f.daemon.load_ohm, f.daemon.connect_s, f.daemon.disconnect_s);
+    let connects: Vec<bool> = events.iter().map(|e| e.command.load_connect).collect();
+    let stop = Arc::new(AtomicBool::new(false));
+    let seq = Sequencer::new(events, dt, duration, Arc::clone(&stop));
+    let applied = seq.applied();
+
+    let (daemon_end, stage_end) = LoopbackBus::pair(LOOPBACK_CAPACITY);
+    let emu_cfg = EmuConfig {
+        plant: f.rig.plant,
+        vo0_v: f.daemon.vo_init_v,
+        load: Load::Open,
+        base: settings.base,
+        clock: if opts.lockstep {
+            EmuClock::Lockstep
+        } else {
+            EmuClock::Realtime
+        },
+        pwm_timeout_ns: pwm_timeout_ns.max(1),
+        status_period_ns: 10_000_000,
+    };
+    let mut emulator = Emulator::new(&emu_cfg).map_err(SessionError::Emulator)?;
+    let emu_stop = Arc::new(AtomicBool::new(false));
+    let emu_stop2 = Arc::clone(&emu_stop);
+    let base = settings.base;
+    // The stage gets real-time priority just below the daemon's (it is the
+    // "hardware"); no pinning, memory is locked process-wide by the daemon.
+    let stage_rt = vsc_config::daemon::RtParams {
+        priority: f.rt.priority.map(|p| p.saturating_sub(1).max(1)),
+        cpu: None,
+        mlockall: false,
+        ..f.rt
+    };
+    let emu_thread = std::thread::Builder::new()
+        .name("vsc-emu".into())
+        .spawn(move || {
+            let _ = crate::rt::setup(&stage_rt);
+            let mut side = StageSide::new(stage_end, base, seq);
+            let r = emulator.run(&mut side, &emu_stop2);
+            (r, emulator.stats())
+        })
+        .map_err(|e| SessionError::Thread(e.to_string()))?;
+
+    let sopts = SessionOptions {
+        status: opts.status,
+        timeout_ns: timeout_override,
+        duration_s: None,
+    };
+    let result = session::run(&settings, daemon_end, stop, term, &sopts, |seq_now| {
+        // The status line's notion of "t" is the stage's sample time.
+        seq_now as f64 * dt
+    });
+    emu_stop.store(true, Relaxed);
+    let (emu_result, emu_stats) = emu_thread
+        .join()
+        .map_err(|_| SessionError::Thread("the emulator thread panicked".into()))?;
+    let mut run = result?;
+    if let Err(e) = emu_result {
+        // A closed bus at the end is the daemon leaving first; anything
+        // else is worth reporting.
+        if !matches!(e, vsc_emu::EmuError::Bus(BusError::Closed)) {
+            return Err(SessionError::Emulator(e));
+        }
+    }
+    let steps: Vec<StepEvent> = applied
+        .iter()
+        .zip(&connects)
+        .filter_map(|(a, &connect)| {
+            let s = a.load(Relaxed);
+            (s != u64::MAX).then_some(StepEvent { seq: s, connect })
+        })
+        .collect();
+    run.finish(&settings, &steps);
+    Ok(EmulateReport {
+        run,
+        emu: emu_stats,
+    })
+}

@@ -1,0 +1,631 @@
+//! The real-time loop: Samples frame in -> E2E check + decode ->
+//! [`Controller::step`] -> Duty encode -> send, at the base rate (20 kHz);
+//! the DC-bus loop runs inside the controller every Nth tick (the slow rate
+//! group, 4 kHz).
+//!
+//! Timing modes ([`Timing`]):
+//! - `sample`: each fresh Samples frame triggers a tick; its deadlines run
+//!   from the frame's receive timestamp. A sample that is already more than
+//!   a period old when the thread gets to it is superseded by any newer one
+//!   waiting (counted stale), so a stall is skipped, not bunched.
+//! - `timer`: the thread wakes at absolute times on the period grid
+//!   ([`Pacer`]), drains the socket and ticks on the newest sample: when no
+//!   new one has arrived the last is held (a stale tick, counted), so the
+//!   controller's discrete time stays the daemon's clock; older samples
+//!   superseded in the same period are counted stale too.
+//!
+//! State: Init (no sample yet) -> Syncing (PLL locking, PWM off) -> Running
+//! (loops enabled once the PLL reports lock). A CAN timeout (no fresh
+//! sample for `can_timeout_periods`) or `overrun_limit` consecutive overruns
+//! is a Fault: PWM commanded off, loops disabled; fresh on-time samples
+//! bring it back to Syncing. On stop the loop sends PWM-off Duty frames.
+//!
+//! RT rules, after [`RtLoop::new`]: no allocation, no locks, no formatting
+//! or logging, no syscalls but the bus and the clock. Records go to a
+//! preallocated SPSC ring (`ringbuf`) drained by a non-RT thread; the live
+//! figures are relaxed atomics in [`Live`].
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering::Relaxed};
+
+use ringbuf::HeapProd;
+use ringbuf::traits::Producer;
+use vsc_bus::{Bus, BusError, RxFrame};
+use vsc_config::daemon::Timing;
+use vsc_control::Controller;
+use vsc_proto::{
+    CanBase, Counter, DaemonState, DaemonStatus, Duty, E2eConfig, E2eReceiver, E2eStatus, Faults,
+    Message, MsgKind, decode, encode,
+};
+
+use crate::deadline::{DeadlineMonitor, Group, Pacer, TickTimes};
+use crate::rt::Clock;
+
+/// One tick's record for the summary (fixed size, `Copy`).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Record {
+    /// Sample sequence number (from the alive counter deltas; 0 = first sample).
+    pub seq: u64,
+    /// Receive time of the sample \[ns\].
+    pub t_rx_ns: u64,
+    /// Grid voltage \[V\].
+    pub v_s: f64,
+    /// Line current \[A\].
+    pub i_s: f64,
+    /// Bus voltage \[V\].
+    pub v_o: f64,
+    /// i_p,ref \[A\].
+    pub ip_ref: f64,
+    /// Modulation index sent.
+    pub m: f64,
+    /// Daemon state (wire value of [`DaemonState`]).
+    pub state: u8,
+}
+
+/// Live figures for the status line: written by the RT thread with relaxed
+/// stores, read by anyone.
+#[derive(Debug, Default)]
+pub struct Live {
+    /// Ticks run.
+    pub ticks: AtomicU64,
+    /// Latest sample receive time \[ns\].
+    pub t_ns: AtomicU64,
+    /// Latest sample sequence number.
+    pub seq: AtomicU64,
+    /// Bus voltage averaged over ~10 ms (f64 bits).
+    pub vo_avg: AtomicU64,
+    /// i_p,ref (f64 bits).
+    pub ip_ref: AtomicU64,
+    /// Daemon state (wire value).
+    pub state: AtomicU8,
+    /// Largest response time so far \[ns\].
+    pub response_max_ns: AtomicU64,
+    /// Largest wake latency so far \[ns\].
+    pub wake_max_ns: AtomicU64,
+    /// Overrunning ticks.
+    pub overruns: AtomicU64,
+    /// Stale samples.
+    pub stale: AtomicU64,
+    /// Records lost because the ring was full.
+    pub records_dropped: AtomicU64,
+    /// E2E-rejected or undecodable frames.
+    pub rx_errors: AtomicU64,
+    /// Bus errors on send or receive.
+    pub bus_errors: AtomicU64,
+    /// Active faults (bits of [`Faults`]).
+    pub faults: AtomicU64,
+}
+
+impl Live {
+    /// f64 from its bits.
+    pub fn f(a: &AtomicU64) -> f64 {
+        f64::from_bits(a.load(Relaxed))
+    }
+
+    /// The state.
+    pub fn state(&self) -> DaemonState {
+        DaemonState::from_raw(self.state.load(Relaxed)).unwrap_or_default()
+    }
+}
+
+/// Settings of the loop.
+#[derive(Clone, Copy, Debug)]
+pub struct LoopConfig {
+    /// CAN id base.
+    pub base: CanBase,
+    /// Pacing.
+    pub timing: Timing,
+    /// Sampling period \[ns\].
+    pub period_ns: u64,
+    /// Longest gap between fresh samples before a CAN timeout \[ns\].
+    pub timeout_ns: u64,
+    /// Consecutive overrunning ticks that make a fault (0 = never).
+    pub overrun_limit: u32,
+    /// Largest accepted alive-counter jump (1 = no sample may be lost).
+    pub max_delta: u8,
+    /// Voltage-loop divider (which ticks are in the slow group).
+    pub voltage_divider: u32,
+    /// Grid nominal frequency \[Hz\] (for the status average window).
+    pub grid_freq_hz: f64,
+}
+
+/// Why the loop ended abnormally.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum LoopError {
+    /// The bus failed for good.
+    #[error("CAN bus failed: {0}")]
+    Bus(BusError),
+}
+
+/// What the loop leaves behind when it stops.
+#[derive(Clone, Debug)]
+pub struct LoopOutcome {
+    /// Deadline statistics.
+    pub monitor: Box<DeadlineMonitor>,
+    /// Ticks run.
+    pub ticks: u64,
+    /// E2E receiver counters of the Samples stream.
+    pub e2e: vsc_proto::E2eCounters,
+    /// Frames that failed to decode after passing E2E.
+    pub decode_errors: u64,
+    /// Bus errors (send or receive).
+    pub bus_errors: u64,
+    /// Records lost (ring full).
+    pub records_dropped: u64,
+    /// Faults seen during the run (union).
+    pub faults_seen: Faults,
+    /// The bus error that ended the loop, if one did.
+    pub error: Option<LoopError>,
+}
+
+/// Consecutive bus errors after which the loop gives up (a closed peer is
+/// immediate).
+const MAX_BUS_ERRORS_IN_A_ROW: u32 = 1000;
+/// PWM-off Duty frames sent on stop.
+const STOP_FRAMES: u32 = 3;
+
+/// The loop's state; everything is allocated in [`RtLoop::new`].
+pub struct RtLoop<B: Bus> {
+    bus: B,
+    ctl: Controller,
+    cfg: LoopConfig,
+    clock: Clock,
+    monitor: Box<DeadlineMonitor>,
+    e2e: E2eReceiver,
+    rec: HeapProd<Record>,
+    live: Arc<Live>,
+    state: DaemonState,
+    faults: Faults,
+    faults_seen: Faults,
+    seq: u64,
+    started: bool,
+    last_counter: Counter,
+    tx_duty: Counter,
+    tx_status: Counter,
+    ticks: u64,
+    status_every: u64,
+    vo_avg: f64,
+    avg_alpha: f64,
+    decode_errors: u64,
+    bus_errors: u64,
+    bus_errors_in_a_row: u32,
+    records_dropped: u64,
+    consecutive_overruns: u64,
+    newest: Option<(RxFrame, vsc_proto::Samples)>,
+    pacer: Option<Pacer>,
+    held: Option<(RxFrame, vsc_proto::Samples)>,
+}
+
+impl<B: Bus> RtLoop<B> {
+    /// Builds the loop (allocates the monitor; nothing after this does).
+    pub fn new(
+        bus: B,
+        ctl: Controller,
+        cfg: LoopConfig,
+        rec: HeapProd<Record>,
+        live: Arc<Live>,
+        clock: Clock,
+    ) -> Self {
+        let e2e_cfg = E2eConfig::new(cfg.max_delta.clamp(1, 14), cfg.timeout_ns.max(1))
+            .unwrap_or_else(|_| unreachable!("max_delta clamped to 1..=14, timeout > 0"));
+        let now = clock.now_ns();
+        let period_s = cfg.period_ns as f64 * 1e-9;
+        // ~ a half grid cycle time constant, like the summary's moving average.
+        let tau = 0.5 / cfg.grid_freq_hz.max(1.0);
+        Self {
+            bus,
+            ctl,
+            cfg,
+            clock,
+            monitor: Box::new(DeadlineMonitor::new(cfg.period_ns)),
+            e2e: E2eReceiver::new(MsgKind::Samples, e2e_cfg, now),
+            rec,
+            live,
+            state: DaemonState::Init,
+            faults: Faults::NONE,
+            faults_seen: Faults::NONE,
+            seq: 0,
+            started: false,
+            last_counter: Counter::ZERO,
+            tx_duty: Counter::ZERO,
+            tx_status: Counter::ZERO,
+            ticks: 0,
+            status_every: (10_000_000 / cfg.period_ns.max(1)).max(1),
+            vo_avg: 0.0,
+            avg_alpha: (period_s / tau).min(1.0),
+            decode_errors: 0,
+            bus_errors: 0,
+            bus_errors_in_a_row: 0,
+            records_dropped: 0,
+            consecutive_overruns: 0,
+            newest: None,
+            pacer: None,
+            held: None,
+        }
+    }
+
+    /// The controller (for inspection in tests).
+    pub fn controller(&self) -> &Controller {
+        &self.ctl
+    }
+
+    /// Runs until `stop` is set or the bus fails; then commands PWM off and
+    /// returns the statistics.
+    pub fn run(mut self, stop: &AtomicBool) -> LoopOutcome {
+        self.set_state(DaemonState::Init);
+        let error = match self.cfg.timing {
+            Timing::Sample => self.run_sample(stop),
+            Timing::Timer => self.run_timer(stop),
+        };
+        self.shutdown();
+        LoopOutcome {
+            monitor: self.monitor,
+            ticks: self.ticks,
+            e2e: *self.e2e.counters(),
+            decode_errors: self.decode_errors,
+            bus_errors: self.bus_errors,
+            records_dropped: self.records_dropped,
+            faults_seen: self.faults_seen,
+            error,
+        }
+    }
+
+    /// Runs until `n` more control ticks have run (or `stop`, or a bus
+    /// failure), in the configured timing mode; returns the ticks run. For
+    /// tests and benchmarks that look at the loop between ticks.
+    pub fn run_ticks(&mut self, n: u64, stop: &AtomicBool) -> u64 {
+        let start = self.ticks;
+        while self.ticks - start < n && !stop.load(Relaxed) {
+            let r = match self.cfg.timing {
+                Timing::Sample => self.sample_step(),
+                Timing::Timer => self.timer_step(),
+            };
+            if r.is_err() {
+                break;
+            }
+        }
+        self.ticks - start
+    }
+
+    /// The live figures this loop publishes.
+    pub fn live(&self) -> &Arc<Live> {
+        &self.live
+    }
+
+    /// The deadline monitor so far.
+    pub fn monitor(&self) -> &DeadlineMonitor {
+        &self.monitor
+    }
+
+    fn run_sample(&mut self, stop: &AtomicBool) -> Option<LoopError> {
+        while !stop.load(Relaxed) {
+            if let Err(e) = self.sample_step() {
+                return Some(e);
+            }
+        }
+        None
+    }
+
+    /// Waits (at most 1 ms, so `stop` is seen) for a frame; ticks on a fresh sample.
+    fn sample_step(&mut self) -> Result<(), LoopError> {
+        let now = self.clock.now_ns();
+        let wait = self.cfg.timeout_ns.min(1_000_000);
+        match self.bus.recv_until(now + wait) {
+            Ok(Some(rx)) => {
+                self.bus_ok();
+                self.on_frame(rx);
+                if let Some((mut rx, mut s)) = self.newest.take() {
+                    let start = self.clock.now_ns();
+                    if start.saturating_sub(rx.t_rx_ns) > self.cfg.period_ns {
+                        // Late already: use the newest waiting sample instead.
+                        self.drain();
+                        if let Some(newer) = self.newest.take() {
+                            self.monitor.stale(1);
+                            (rx, s) = newer;
+                        }
+                    }
+                    let t = self.tick(&rx, &s, rx.t_rx_ns, start);
+                    let missed = self.monitor.missed_in_sample_mode(&t);
+                    self.account(&t, missed);
+                }
+            }
+            Ok(None) => {}
+            Err(e) => self.bus_err(e)?,
+        }
+        self.check_timeout();
+        Ok(())
+    }
+
+    fn run_timer(&mut self, stop: &AtomicBool) -> Option<LoopError> {
+        while !stop.load(Relaxed) {
+            if let Err(e) = self.timer_step() {
+                return Some(e);
+            }
+        }
+        None
+    }
+
+    /// Sleeps to the next period boundary, drains the bus and ticks on the
+    /// newest fresh sample (or counts a stale tick).
+    fn timer_step(&mut self) -> Result<(), LoopError> {
+        let period = self.cfg.period_ns;
+        let mut pacer = match self.pacer {
+            Some(p) => p,
+            None => Pacer::new(self.clock.now_ns() + period, period),
+        };
+        let due = pacer.next_ns();
+        self.clock.sleep_until(due);
+        let start = self.clock.now_ns();
+        let drained = self.drain_checked();
+        let fresh = self.newest.take();
+        if fresh.is_none() && self.started {
+            // No new sample this period: the controller still runs on its
+            // clock, on the newest sample it has (held).
+            self.monitor.stale(1);
+            self.live.stale.store(self.monitor.stale_samples, Relaxed);
+        }
+        match fresh.or(self.held) {
+            Some((rx, s)) => {
+                self.held = Some((rx, s));
+                let mut t = self.tick(&rx, &s, due, start);
+                t.end_ns = self.clock.now_ns();
+                let missed = pacer.advance(t.end_ns);
+                self.account(&t, missed);
+            }
+            None => {
+                pacer.advance(self.clock.now_ns());
+            }
+        }
+        self.pacer = Some(pacer);
+        self.check_timeout();
+        drained
+    }
+
+    /// Receives everything waiting, keeping the newest fresh sample.
+    fn drain(&mut self) {
+        let _ = self.drain_checked();
+    }
+
+    fn drain_checked(&mut self) -> Result<(), LoopError> {
+        loop {
+            match self.bus.try_recv() {
+                Ok(Some(rx)) => {
+                    self.bus_ok();
+                    if self.newest.is_some() && is_samples(&rx, self.cfg.base) {
+                        // The previous fresh one is superseded.
+                        self.monitor.stale(1);
+                    }
+                    self.on_frame(rx);
+                }
+                Ok(None) => return Ok(()),
+                Err(e) => return self.bus_err(e),
+            }
+        }
+    }
+
+    /// E2E check and decode; a fresh sample becomes `self.newest`.
+    fn on_frame(&mut self, rx: RxFrame) {
+        if !is_samples(&rx, self.cfg.base) {
+            // StageStatus and others: not used by the loop (yet); the
+            // supervisor side would read them.
+            return;
+        }
+        let status = self.e2e.check(&rx.frame, rx.t_rx_ns);
+        if !status.is_usable() {
+            self.live.rx_errors.fetch_add(1, Relaxed);
+            return;
+        }
+        let Ok(Message::Samples(s)) = decode(&rx.frame, self.cfg.base) else {
+            self.decode_errors += 1;
+            self.live.rx_errors.fetch_add(1, Relaxed);
+            return;
+        };
+        let counter = Counter::new(rx.frame.counter()).unwrap_or(Counter::ZERO);
+        match status {
+            E2eStatus::Initial if !self.started => self.seq = 0,
+            _ => self.seq += u64::from(counter.delta_from(self.last_counter).max(1)),
+        }
+        self.started = true;
+        self.last_counter = counter;
+        self.newest = Some((rx, s));
+    }
+
+    /// One control tick on sample `s`; `due` is when it should have started.
+    fn tick(&mut self, rx: &RxFrame, s: &vsc_proto::Samples, due: u64, start: u64) -> TickTimes {
+        if self.state == DaemonState::Init
+            || (self.state == DaemonState::Fault && self.faults.is_empty())
+        {
+            self.ctl.reset();
+            self.set_state(DaemonState::Syncing);
+        }
+        let d = self.ctl.step(&vsc_control::Samples {
+            v_s: s.v_s,
+            i_s: s.i_s,
+            v_o: s.v_o,
+        });
+        let st = self.ctl.internals();
+        if self.state == DaemonState::Syncing && st.locked && !st.enabled {
+            self.ctl.set_enabled(true);
+            self.set_state(DaemonState::Running);
+        }
+        let counter = Counter::new(rx.frame.counter()).unwrap_or(Counter::ZERO);
+        let duty = Duty {
+            modulation: d.m,
+            pwm_enable: d.enable && self.state == DaemonState::Running,
+            sample_counter: counter,
+        };
+        let f = encode(&duty, self.tx_duty, self.cfg.base).frame;
+        self.tx_duty = self.tx_duty.next();
+        match self.bus.send(&f) {
+            Ok(()) => self.bus_ok(),
+            Err(e) => {
+                let _ = self.bus_err(e);
+            }
+        }
+        let sent = self.clock.now_ns();
+        if self
+            .rec
+            .try_push(Record {
+                seq: self.seq,
+                t_rx_ns: rx.t_rx_ns,
+                v_s: s.v_s,
+                i_s: s.i_s,
+                v_o: s.v_o,
+                ip_ref: st.ip_ref,
+                m: duty.modulation,
+                state: self.state.raw(),
+            })
+            .is_err()
+        {
+            self.records_dropped += 1;
+            self.live
+                .records_dropped
+                .store(self.records_dropped, Relaxed);
+        }
+        self.ticks += 1;
+        if self.ticks.is_multiple_of(self.status_every) {
+            self.send_status();
+        }
+        self.vo_avg = if self.ticks == 1 {
+            s.v_o
+        } else {
+            self.vo_avg + self.avg_alpha * (s.v_o - self.vo_avg)
+        };
+        let l = &self.live;
+        l.ticks.store(self.ticks, Relaxed);
+        l.t_ns.store(rx.t_rx_ns, Relaxed);
+        l.seq.store(self.seq, Relaxed);
+        l.vo_avg.store(self.vo_avg.to_bits(), Relaxed);
+        l.ip_ref.store(st.ip_ref.to_bits(), Relaxed);
+        let end = self.clock.now_ns();
+        TickTimes {
+            due_ns: due,
+            start_ns: start,
+            t_rx_ns: rx.t_rx_ns,
+            sent_ns: sent,
+            end_ns: end,
+        }
+    }
+
+    fn account(&mut self, t: &TickTimes, missed: u64) {
+        let divider = u64::from(self.cfg.voltage_divider.max(1));
+        let slow = self.ctl.internals().tick.is_multiple_of(divider);
+        self.consecutive_overruns = self.monitor.record(t, slow, missed);
+        let base = self.monitor.group(Group::Base);
+        let l = &self.live;
+        l.response_max_ns.store(base.response.max_ns, Relaxed);
+        l.wake_max_ns.store(base.wake.max_ns, Relaxed);
+        l.overruns.store(base.overruns, Relaxed);
+        l.stale.store(self.monitor.stale_samples, Relaxed);
+        let limit = u64::from(self.cfg.overrun_limit);
+        if limit > 0 && self.consecutive_overruns >= limit {
+            self.raise(Faults::DEADLINE_OVERRUN);
+        } else if missed == 0 && self.faults.contains(Faults::DEADLINE_OVERRUN) {
+            self.clear(Faults::DEADLINE_OVERRUN);
+        }
+    }
+
+    fn check_timeout(&mut self) {
+        if !self.started {
+            return;
+        }
+        let now = self.clock.now_ns();
+        if self.e2e.check_timeout(now) {
+            self.raise(Faults::CAN_TIMEOUT);
+        } else if self.faults.contains(Faults::CAN_TIMEOUT) {
+            self.clear(Faults::CAN_TIMEOUT);
+        }
+    }
+
+    fn raise(&mut self, f: Faults) {
+        if !self.faults.contains(f) {
+            self.faults.insert(f);
+            self.faults_seen.insert(f);
+            self.live
+                .faults
+                .store(u64::from(self.faults.bits()), Relaxed);
+        }
+        if self.state != DaemonState::Fault {
+            self.ctl.set_enabled(false);
+            self.set_state(DaemonState::Fault);
+            // Command PWM off at once, not at the next sample.
+            self.send_pwm_off();
+        }
+    }
+
+    fn clear(&mut self, f: Faults) {
+        self.faults.remove(f);
+        self.live
+            .faults
+            .store(u64::from(self.faults.bits()), Relaxed);
+    }
+
+    fn set_state(&mut self, s: DaemonState) {
+        self.state = s;
+        self.live.state.store(s.raw(), Relaxed);
+    }
+
+    fn send_pwm_off(&mut self) {
+        let duty = Duty {
+            modulation: 0.0,
+            pwm_enable: false,
+            sample_counter: self.last_counter,
+        };
+        let f = encode(&duty, self.tx_duty, self.cfg.base).frame;
+        self.tx_duty = self.tx_duty.next();
+        if self.bus.send(&f).is_err() {
+            self.bus_errors += 1;
+        }
+    }
+
+    fn send_status(&mut self) {
+        let st = DaemonStatus {
+            state: self.state,
+            faults: self.faults,
+            sample_rx_errors: self.e2e.counters().errors() as u16,
+            deadline_misses: self.monitor.group(Group::Base).missed_periods as u16,
+        };
+        let f = encode(&st, self.tx_status, self.cfg.base).frame;
+        self.tx_status = self.tx_status.next();
+        if self.bus.send(&f).is_err() {
+            self.bus_errors += 1;
+        }
+    }
+
+    fn shutdown(&mut self) {
+        self.ctl.set_enabled(false);
+        self.set_state(DaemonState::Shutdown);
+        for _ in 0..STOP_FRAMES {
+            self.send_pwm_off();
+        }
+        self.send_status();
+    }
+
+    fn bus_ok(&mut self) {
+        self.bus_errors_in_a_row = 0;
+        if self.faults.contains(Faults::BUS_OFF) {
+            self.clear(Faults::BUS_OFF);
+        }
+    }
+
+    fn bus_err(&mut self, e: BusError) -> Result<(), LoopError> {
+        self.bus_errors += 1;
+        self.bus_errors_in_a_row += 1;
+        self.live.bus_errors.store(self.bus_errors, Relaxed);
+        match e {
+            BusError::Closed | BusError::NoSuchInterface(_) | BusError::InterfaceDown(_) => {
+                Err(LoopError::Bus(e))
+            }
+            BusError::BusOff => {
+                self.raise(Faults::BUS_OFF);
+                Ok(())
+            }
+            _ if self.bus_errors_in_a_row >= MAX_BUS_ERRORS_IN_A_ROW => Err(LoopError::Bus(e)),
+            _ => Ok(()),
+        }
+    }
+}
+
+fn is_samples(rx: &RxFrame, base: CanBase) -> bool {
+    rx.frame.id == base.id(MsgKind::Samples)
+}

@@ -1,0 +1,167 @@
+//! `vscd`: the command line of the controller daemon.
+//!
+//! - `vscd --check-config FILE`: validate (keys, ranges, CAN bus load) and
+//!   exit 0, or print the error and exit 2;
+//! - `vscd --emulate [CONFIG] [--lockstep]`: daemon and emulated stage in
+//!   one process, the paper's sequence, live status and summary;
+//! - `vscd [--interface IF] [CONFIG]`: the daemon on a CAN interface until
+//!   SIGINT/SIGTERM.
+//!
+//! Exit codes: 0 ok, 2 configuration error, 3 bus error, 1 other.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use clap::Parser;
+use vscd::{Error, config, emulate, rig, session};
+
+/// The vsc-hil controller daemon.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Cli {
+    /// Configuration file (default with --emulate: design example 2, embedded).
+    config: Option<PathBuf>,
+    /// Validate FILE and exit (0 valid, 2 invalid).
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["emulate", "interface"])]
+    check_config: Option<PathBuf>,
+    /// Run against the emulated power stage in this process (in-process bus).
+    #[arg(long, conflicts_with = "interface")]
+    emulate: bool,
+    /// With --emulate: lockstep emulator clock (deterministic, not real time).
+    #[arg(long, requires = "emulate")]
+    lockstep: bool,
+    /// CAN interface (default: bus.interface of the configuration).
+    #[arg(long, value_name = "IF")]
+    interface: Option<String>,
+    /// Override rt.timing: "timer" or "sample".
+    #[arg(long, value_name = "MODE")]
+    timing: Option<String>,
+    /// Override rt.priority (0 = normal scheduler).
+    #[arg(long, value_name = "N")]
+    priority: Option<u8>,
+    /// Write the recorded ticks as CSV to FILE at the end.
+    #[arg(long, value_name = "FILE")]
+    record: Option<PathBuf>,
+    /// No live status line.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+fn fail(e: &Error) -> ExitCode {
+    eprintln!("vscd: error: {e}");
+    if let Error::Session(session::SessionError::Bus(b)) = e
+        && let Some(h) = rig::hint(b)
+    {
+        eprintln!("{h}");
+    }
+    ExitCode::from(e.exit_code() as u8)
+}
+
+fn write_record(path: Option<&std::path::Path>, records: &[vscd::r#loop::Record]) {
+    let Some(path) = path else { return };
+    let mut text = String::from("seq,t_rx_ns,v_s,i_s,v_o,ip_ref,m,state\n");
+    for r in records {
+        text.push_str(&format!(
+            "{},{},{},{},{},{},{},{}\n",
+            r.seq, r.t_rx_ns, r.v_s, r.i_s, r.v_o, r.ip_ref, r.m, r.state
+        ));
+    }
+    if let Err(e) = std::fs::write(path, text) {
+        eprintln!("vscd: cannot write {}: {e}", path.display());
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    if let Some(path) = &cli.check_config {
+        return match config::load(Some(path)) {
+            Ok(s) => {
+                println!(
+                    "{}: ok ({}; {} Hz sampling, bus load {:.1} %)",
+                    path.display(),
+                    s.file.name,
+                    s.file.rig.controller.f_sample_hz,
+                    s.bus_load.load * 100.0
+                );
+                ExitCode::SUCCESS
+            }
+            Err(e) => fail(&Error::from(e)),
+        };
+    }
+    let mut settings = match config::load(cli.config.as_deref()) {
+        Ok(s) => s,
+        Err(e) => return fail(&Error::from(e)),
+    };
+    if let Some(t) = &cli.timing {
+        settings.file.rt.timing = match t.as_str() {
+            "timer" => vsc_config::daemon::Timing::Timer,
+            "sample" => vsc_config::daemon::Timing::Sample,
+            other => {
+                eprintln!("vscd: error: --timing {other:?}: accepted \"timer\" or \"sample\"");
+                return ExitCode::from(2);
+            }
+        };
+    }
+    if let Some(p) = cli.priority {
+        if p > 99 {
+            eprintln!("vscd: error: --priority {p}: accepted 0 ..= 99");
+            return ExitCode::from(2);
+        }
+        settings.file.rt.priority = (p > 0).then_some(p);
+    }
+    let term = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        if let Err(e) = signal_hook::flag::register(sig, Arc::clone(&term)) {
+            eprintln!("vscd: error: cannot install the signal handler: {e}");
+            return ExitCode::from(1);
+        }
+    }
+    let status = !cli.quiet;
+    let summary = if cli.emulate {
+        let opts = emulate::EmulateOptions {
+            lockstep: cli.lockstep,
+            status,
+        };
+        emulate::run(&settings, opts, term).map(|r| {
+            write_record(cli.record.as_deref(), &r.run.records);
+            let mut s = r.run.summary.map(|s| s.to_string()).unwrap_or_default();
+            if r.run.interrupted {
+                s.push_str("  stopped early by SIGINT/SIGTERM\n");
+            }
+            format!(
+                "{s}  emulator: {} periods, plant time {:.3} s, {} duty ok, {} stale, {} bad, {} PWM watchdog trips, {} overruns, {} commands applied, max v_o {:.1} V\n",
+                r.emu.periods,
+                r.emu.plant_time_s,
+                r.emu.duty_ok,
+                r.emu.stale_duty,
+                r.emu.duty_bad,
+                r.emu.pwm_timeouts,
+                r.emu.overruns,
+                r.emu.commands_applied,
+                r.emu.max_vo_v
+            )
+        })
+    } else {
+        let iface = cli
+            .interface
+            .clone()
+            .unwrap_or_else(|| settings.file.bus.interface.clone());
+        rig::run(&settings, &iface, term, status).map(|r| {
+            write_record(cli.record.as_deref(), &r.records);
+            let mut s = r.summary.map(|s| s.to_string()).unwrap_or_default();
+            if r.interrupted {
+                s.push_str("  stopped by SIGINT/SIGTERM\n");
+            }
+            s
+        })
+    };
+    match summary {
+        Ok(s) => {
+            print!("{s}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => fail(&Error::from(e)),
+    }
+}

@@ -1,0 +1,287 @@
+//! Real-time thread set-up and the loop's clock.
+//!
+//! [`setup`] runs on the RT thread itself before its loop: SCHED_FIFO at the
+//! configured priority, `mlockall(MCL_CURRENT | MCL_FUTURE)`, pinning to
+//! one CPU. Each step that the system refuses (no CAP_SYS_NICE / RLIMIT_RTPRIO,
+//! RLIMIT_MEMLOCK too small, no such CPU) is reported in [`RtReport`]; the
+//! caller prints it ONCE and the loop runs on the normal scheduler. Nothing
+//! here is silent and nothing here is fatal.
+//!
+//! [`Clock`] is CLOCK_MONOTONIC in the time base of [`vsc_bus::monotonic_ns`]
+//! (which is anchored at first use), and sleeps with absolute-time
+//! `clock_nanosleep(TIMER_ABSTIME)`, so a late wake-up never shifts the
+//! period grid. Reading and sleeping are the only syscalls the loop makes
+//! besides the CAN socket's.
+//!
+//! This is the crate's only `unsafe`: thin calls into libc with plain
+//! arguments, each with its `# Safety` reasoning.
+#![allow(unsafe_code)]
+
+use vsc_config::daemon::RtParams;
+
+/// Outcome of one set-up step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Step {
+    /// Not requested by the configuration.
+    Skipped,
+    /// Done.
+    Done,
+    /// Refused by the system (errno).
+    Failed(i32),
+}
+
+/// What [`setup`] achieved.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RtReport {
+    /// SCHED_FIFO at this priority.
+    pub fifo: Step,
+    /// Requested priority.
+    pub priority: Option<u8>,
+    /// mlockall.
+    pub mlock: Step,
+    /// CPU pinning.
+    pub affinity: Step,
+    /// Requested CPU.
+    pub cpu: Option<usize>,
+}
+
+impl RtReport {
+    /// Everything that was requested was done.
+    pub fn all_ok(&self) -> bool {
+        ![self.fifo, self.mlock, self.affinity]
+            .iter()
+            .any(|s| matches!(s, Step::Failed(_)))
+    }
+
+    /// One human-readable line for stderr: what runs, and if something was
+    /// refused, what and how to grant it.
+    pub fn message(&self) -> String {
+        let errno = |e: i32| std::io::Error::from_raw_os_error(e).to_string();
+        let mut problems = Vec::new();
+        if let (Step::Failed(e), Some(p)) = (self.fifo, self.priority) {
+            problems.push(format!("SCHED_FIFO priority {p} refused ({})", errno(e)));
+        }
+        if let Step::Failed(e) = self.mlock {
+            problems.push(format!("mlockall refused ({})", errno(e)));
+        }
+        if let (Step::Failed(e), Some(c)) = (self.affinity, self.cpu) {
+            problems.push(format!("pinning to CPU {c} refused ({})", errno(e)));
+        }
+        if problems.is_empty() {
+            let sched = match self.priority {
+                Some(p) if self.fifo == Step::Done => format!("SCHED_FIFO priority {p}"),
+                _ => "the normal scheduler (rt.priority = 0)".to_string(),
+            };
+            let mlock = if self.mlock == Step::Done {
+                ", memory locked"
+            } else {
+                ""
+            };
+            let cpu = match (self.affinity, self.cpu) {
+                (Step::Done, Some(c)) => format!(", pinned to CPU {c}"),
+                _ => String::new(),
+            };
+            format!("vscd: real-time thread on {sched}{mlock}{cpu}")
+        } else {
+            format!(
+                "vscd: WARNING: no real-time guarantees: {}. Running on the normal scheduler; \
+                 deadline figures will be worse. Grant CAP_SYS_NICE and CAP_IPC_LOCK (or \
+                 LimitRTPRIO=99 and LimitMEMLOCK=infinity in the systemd unit), or set \
+                 rt.priority = 0 to silence this.",
+                problems.join("; ")
+            )
+        }
+    }
+}
+
+fn errno() -> i32 {
+    std::io::Error::last_os_error().raw_os_error().unwrap_or(0)
+}
+
+/// Applies `p` to the calling thread. Never fails: see [`RtReport`].
+///
+/// Also sets the thread's timer slack to 1 ns (unprivileged): a normal
+/// thread's default 50 us slack would let an absolute-time sleep wake up to
+/// a whole 20 kHz period late (SCHED_FIFO threads have no slack anyway).
+pub fn setup(p: &RtParams) -> RtReport {
+    // SAFETY: PR_SET_TIMERSLACK takes an integer argument and touches no
+    // memory; failure only leaves the default slack.
+    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) };
+    let fifo = match p.priority {
+        None => Step::Skipped,
+        Some(prio) => {
+            let param = libc::sched_param {
+                sched_priority: i32::from(prio),
+            };
+            // SAFETY: pid 0 is the calling thread; `param` is a valid,
+            // initialised sched_param that outlives the call.
+            let r = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+            if r == 0 {
+                Step::Done
+            } else {
+                Step::Failed(errno())
+            }
+        }
+    };
+    let mlock = if p.mlockall {
+        // SAFETY: mlockall takes flags only and touches no Rust memory.
+        let r = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+        if r == 0 {
+            Step::Done
+        } else {
+            Step::Failed(errno())
+        }
+    } else {
+        Step::Skipped
+    };
+    let affinity = match p.cpu {
+        None => Step::Skipped,
+        Some(cpu) if cpu >= libc::CPU_SETSIZE as usize => Step::Failed(libc::EINVAL),
+        Some(cpu) => {
+            // SAFETY: cpu_set_t is plain data, all-zero is the empty set;
+            // CPU_SET is given an index below CPU_SETSIZE (checked above);
+            // pid 0 is the calling thread and the size is the set's own.
+            let r = unsafe {
+                let mut set: libc::cpu_set_t = std::mem::zeroed();
+                libc::CPU_SET(cpu, &mut set);
+                libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+            };
+            if r == 0 {
+                Step::Done
+            } else {
+                Step::Failed(errno())
+            }
+        }
+    };
+    RtReport {
+        fifo,
+        priority: p.priority,
+        mlock,
+        affinity,
+        cpu: p.cpu,
+    }
+}
+
+fn raw_monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid timespec to write; CLOCK_MONOTONIC always exists.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// CLOCK_MONOTONIC in the [`vsc_bus::monotonic_ns`] time base, with
+/// absolute-time sleeps.
+#[derive(Clone, Copy, Debug)]
+pub struct Clock {
+    /// raw CLOCK_MONOTONIC - monotonic_ns().
+    offset_ns: u64,
+}
+
+impl Default for Clock {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Clock {
+    /// Measures the offset between the raw clock and the bus time base
+    /// (the tightest of a few back-to-back readings, well under 1 us).
+    pub fn new() -> Self {
+        let mut best = (u64::MAX, 0u64);
+        for _ in 0..16 {
+            let a = raw_monotonic_ns();
+            let b = vsc_bus::monotonic_ns();
+            let c = raw_monotonic_ns();
+            if c - a < best.0 {
+                best = (c - a, (a + (c - a) / 2).saturating_sub(b));
+            }
+        }
+        Self { offset_ns: best.1 }
+    }
+
+    /// Now \[ns, bus time base\].
+    #[inline]
+    pub fn now_ns(&self) -> u64 {
+        vsc_bus::monotonic_ns()
+    }
+
+    /// Sleeps until `t_ns` (bus time base) with `clock_nanosleep(TIMER_ABSTIME)`;
+    /// returns at once if it is past. Restarts after signals.
+    #[inline]
+    pub fn sleep_until(&self, t_ns: u64) {
+        let raw = t_ns.saturating_add(self.offset_ns);
+        let ts = libc::timespec {
+            tv_sec: (raw / 1_000_000_000) as libc::time_t,
+            tv_nsec: (raw % 1_000_000_000) as libc::c_long,
+        };
+        loop {
+            // SAFETY: `ts` is a valid timespec; the remainder pointer may be
+            // null for TIMER_ABSTIME.
+            let r = unsafe {
+                libc::clock_nanosleep(
+                    libc::CLOCK_MONOTONIC,
+                    libc::TIMER_ABSTIME,
+                    &ts,
+                    std::ptr::null_mut(),
+                )
+            };
+            if r != libc::EINTR {
+                return;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn absolute_sleep_wakes_after_the_deadline() {
+        let c = Clock::new();
+        let t0 = c.now_ns();
+        let target = t0 + 2_000_000;
+        c.sleep_until(target);
+        let t1 = c.now_ns();
+        // Never early (allowing the offset measurement's sub-us error);
+        // lateness is the scheduler's and not asserted.
+        assert!(t1 + 2_000 >= target, "woke {} ns early", target - t1);
+        // A deadline in the past returns at once.
+        let t2 = c.now_ns();
+        c.sleep_until(t0);
+        assert!(c.now_ns() - t2 < 50_000_000);
+    }
+
+    #[test]
+    fn unrequested_steps_are_skipped_and_reported_as_such() {
+        let r = setup(&RtParams {
+            priority: None,
+            cpu: None,
+            mlockall: false,
+            timing: vsc_config::daemon::Timing::Sample,
+            overrun_limit: 0,
+        });
+        assert_eq!(
+            (r.fifo, r.mlock, r.affinity),
+            (Step::Skipped, Step::Skipped, Step::Skipped)
+        );
+        assert!(r.all_ok());
+        assert!(r.message().contains("normal scheduler"), "{}", r.message());
+        let refused = RtReport {
+            fifo: Step::Failed(libc::EPERM),
+            priority: Some(80),
+            mlock: Step::Done,
+            affinity: Step::Skipped,
+            cpu: None,
+        };
+        assert!(!refused.all_ok());
+        let m = refused.message();
+        assert!(
+            m.contains("WARNING") && m.contains("SCHED_FIFO priority 80"),
+            "{m}"
+        );
+    }
+}

@@ -1,0 +1,147 @@
+//! The RT loop allocates nothing after start-up: a counting global
+//! allocator counts the allocations made on the RT thread while the loop
+//! runs 20 000 ticks (1 s of 20 kHz control, the DC-bus loop and the PLL
+//! included) against the emulator over the in-process bus, in both timing
+//! modes (sample-paced against the lockstep stage, timer-paced against the
+//! realtime one).
+#![allow(unsafe_code)]
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
+
+use ringbuf::HeapRb;
+use ringbuf::traits::{Observer, Split};
+use vsc_bus::LoopbackBus;
+use vsc_config::daemon::Timing;
+use vsc_control::Controller;
+use vsc_emu::{EmuClock, EmuConfig, Emulator};
+use vsc_proto::DaemonState;
+use vscd::r#loop::{Live, Record, RtLoop};
+use vscd::rt::Clock;
+
+thread_local! {
+    // Const-initialised and without a destructor: touching it never allocates.
+    static ALLOCS: Cell<u64> = const { Cell::new(0) };
+}
+
+struct Counting;
+
+fn count() {
+    let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+}
+
+// SAFETY: every method forwards to the system allocator with the caller's
+// arguments unchanged; the counter is a thread-local Cell that never allocates.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        count();
+        // SAFETY: the caller's contract for `alloc` is passed on as is.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        count();
+        // SAFETY: as above.
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        count();
+        // SAFETY: as above.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: as above.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocs_here() -> u64 {
+    ALLOCS.with(Cell::get)
+}
+
+/// Runs the loop 4 000 ticks (start-up), then 20 000 more, counting the
+/// RT thread's allocations in the second stretch.
+fn allocations_in_20k_ticks(timing: Timing, clock: EmuClock) -> u64 {
+    let mut settings = vscd::config::load(None).expect("embedded default is valid");
+    settings.file.rt.timing = timing;
+    // On a shared, unprivileged box timer ticks overrun in long runs; the
+    // deadline fault is another test's subject.
+    settings.file.rt.overrun_limit = 0;
+    let f = &settings.file;
+    let (daemon_end, mut stage_end) = LoopbackBus::pair(1024);
+    let mut emu_cfg = EmuConfig::new(f.rig.plant);
+    emu_cfg.clock = clock;
+    emu_cfg.pwm_timeout_ns = 5_000_000_000;
+    emu_cfg.base = settings.base;
+    let mut emu = Emulator::new(&emu_cfg).expect("emulator");
+    let stop = Arc::new(AtomicBool::new(false));
+    let stop_emu = Arc::clone(&stop);
+    let stage = std::thread::spawn(move || emu.run(&mut stage_end, &stop_emu));
+
+    let cfg = vscd::session::loop_config(&settings, Some(5_000_000_000));
+    let ctl = Controller::new(&f.rig.controller).expect("controller");
+    let stop_rt = Arc::clone(&stop);
+    let rt = std::thread::spawn(move || {
+        let (prod, cons) = HeapRb::<Record>::new(1 << 16).split();
+        let live = Arc::new(Live::default());
+        let mut l = RtLoop::new(daemon_end, ctl, cfg, prod, Arc::clone(&live), Clock::new());
+        // Start-up: first receive (registers the thread with the bus), PLL
+        // lock and enabling the loops.
+        let warm = l.run_ticks(4_000, &stop_rt);
+        let before = allocs_here();
+        let ran = l.run_ticks(20_000, &stop_rt);
+        let after = allocs_here();
+        stop_rt.store(true, Relaxed);
+        // The loop (and its bus end) goes back to the caller, so the stage
+        // never sees a closed bus while it stops.
+        (
+            l,
+            warm,
+            ran,
+            before,
+            after,
+            live.state(),
+            cons.occupied_len(),
+            live.faults.load(Relaxed),
+        )
+    });
+    let (l, warm, ran, before, after, state, recorded, faults) = rt.join().expect("RT thread");
+    stop.store(true, Relaxed);
+    let stats = stage.join().expect("stage thread").expect("emulator ran");
+    drop(l);
+    assert_eq!((warm, ran), (4_000, 20_000), "the loop ran every tick");
+    assert_eq!(
+        state,
+        DaemonState::Running,
+        "the loops were enabled ({faults:#x})"
+    );
+    assert_eq!(recorded, 24_000, "one record per tick");
+    assert!(
+        stats.duty_ok >= 23_990,
+        "the stage got the duties: {stats:?}"
+    );
+    after - before
+}
+
+#[test]
+fn sample_paced_loop_does_not_allocate_after_start_up() {
+    let n = allocations_in_20k_ticks(Timing::Sample, EmuClock::Lockstep);
+    assert_eq!(n, 0, "the RT thread allocated {n} times in 20 000 ticks");
+}
+
+#[test]
+fn timer_paced_loop_does_not_allocate_after_start_up() {
+    let n = allocations_in_20k_ticks(Timing::Timer, EmuClock::Realtime);
+    assert_eq!(n, 0, "the RT thread allocated {n} times in 20 000 ticks");
+}
+
+#[test]
+fn the_counter_counts_this_threads_allocations() {
+    let b = allocs_here();
+    let v: Vec<u8> = std::hint::black_box(Vec::with_capacity(64));
+    assert!(allocs_here() > b && v.capacity() >= 64);
+}

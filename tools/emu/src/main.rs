@@ -1,0 +1,155 @@
+//! `vsc-emu`: the emulated power stage on a SocketCAN interface.
+//!
+//! `vsc-emu --interface vcan0 --clock lockstep|realtime [--config FILE]`
+//! runs until SIGINT/SIGTERM (or a `DaemonStatus` in state shutdown) and
+//! prints its counters. `--config` takes the same TOML as
+//! `config/example*.toml`; only `[plant]` (and `[scenario].vo_init_v` as the
+//! initial bus voltage) are used.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use anyhow::{Context, Result};
+use clap::{Parser, ValueEnum};
+use vsc_bus::{SocketCanBus, SocketCanOptions};
+use vsc_emu::{EmuClock, EmuConfig, Emulator};
+use vsc_plant::{Load, PlantParams};
+use vsc_proto::{CanBase, MsgKind};
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum ClockArg {
+    Lockstep,
+    Realtime,
+}
+
+/// Emulated single-phase VSC power stage on CAN.
+#[derive(Debug, Parser)]
+#[command(name = "vsc-emu", version)]
+struct Cli {
+    /// SocketCAN interface.
+    #[arg(long, default_value = "vcan0")]
+    interface: String,
+    /// Pacing: wait for each Duty (lockstep) or a fixed-rate clock (realtime).
+    #[arg(long, value_enum, default_value = "lockstep")]
+    clock: ClockArg,
+    /// Configuration file (config/example*.toml format); Table 1 plant if omitted.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Initial DC-bus voltage [V] (default: the config's scenario vo_init_v, else the grid peak).
+    #[arg(long)]
+    vo0: Option<f64>,
+    /// Initial resistive load [ohm] (default: none).
+    #[arg(long)]
+    load_ohm: Option<f64>,
+    /// CAN id base (decimal or 0x hex).
+    #[arg(long, default_value = "0x100", value_parser = parse_u16)]
+    base: u16,
+    /// PWM watchdog timeout [ms].
+    #[arg(long, default_value_t = 1.0)]
+    pwm_timeout_ms: f64,
+    /// StageStatus period [ms] (0 = off).
+    #[arg(long, default_value_t = 10.0)]
+    status_period_ms: f64,
+    /// Stop after this much plant time [s] (default: run until signalled).
+    #[arg(long)]
+    duration_s: Option<f64>,
+}
+
+fn parse_u16(s: &str) -> Result<u16, String> {
+    let r = match s.strip_prefix("0x").or_else(|| s.strip_prefix("0X")) {
+        Some(h) => u16::from_str_radix(h, 16),
+        None => s.parse(),
+    };
+    r.map_err(|e| format!("{s:?}: {e}"))
+}
+
+fn ms_to_ns(ms: f64, what: &str) -> Result<u64> {
+    anyhow::ensure!(
+        ms.is_finite() && ms >= 0.0,
+        "{what} = {ms} ms must be finite and >= 0"
+    );
+    Ok((ms * 1e6).round() as u64)
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    let (plant, vo0_cfg) = match &cli.config {
+        Some(p) => {
+            let cfg = vsc_config::load_file(p)
+                .with_context(|| format!("loading configuration {}", p.display()))?;
+            (cfg.plant, cfg.scenario.map(|s| s.vo_init_v))
+        }
+        None => (PlantParams::table1(), None),
+    };
+    let mut cfg = EmuConfig::new(plant);
+    if let Some(v) = cli.vo0.or(vo0_cfg) {
+        cfg.vo0_v = v;
+    }
+    if let Some(ohm) = cli.load_ohm {
+        cfg.load = Load::Resistor { ohm };
+    }
+    cfg.base = CanBase::new(cli.base)?;
+    cfg.clock = match cli.clock {
+        ClockArg::Lockstep => EmuClock::Lockstep,
+        ClockArg::Realtime => EmuClock::Realtime,
+    };
+    cfg.pwm_timeout_ns = ms_to_ns(cli.pwm_timeout_ms, "--pwm-timeout-ms")?;
+    cfg.status_period_ns = ms_to_ns(cli.status_period_ms, "--status-period-ms")?;
+    let mut emu = Emulator::new(&cfg)?;
+
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .with_context(|| format!("installing the handler for signal {sig}"))?;
+    }
+    let opts = SocketCanOptions {
+        accept_ids: [MsgKind::Duty, MsgKind::DaemonStatus, MsgKind::EmuCommand]
+            .iter()
+            .map(|&k| cfg.base.id(k))
+            .collect(),
+        ..SocketCanOptions::default()
+    };
+    let mut bus = SocketCanBus::open(&cli.interface, &opts)?;
+    eprintln!(
+        "vsc-emu: {} on {} (id base {:#05x}, Ts = {} ns, rcvbuf {} B)",
+        match cfg.clock {
+            EmuClock::Lockstep => "lockstep",
+            EmuClock::Realtime => "realtime",
+        },
+        cli.interface,
+        cfg.base.get(),
+        emu.sampling_period_ns(),
+        bus.stats().rcvbuf_bytes
+    );
+    if let Some(d) = cli.duration_s {
+        anyhow::ensure!(d.is_finite() && d > 0.0, "--duration-s must be > 0");
+        let periods = (d * 1e9 / emu.sampling_period_ns() as f64).round() as u64;
+        emu.run_periods(&mut bus, &stop, periods)?;
+    } else {
+        emu.run(&mut bus, &stop)?;
+    }
+    let s = emu.stats();
+    println!(
+        "vsc-emu: periods {} samples {} status {} duty ok {} bad {} stale {} pwm_timeouts {} \
+         commands {} rejected {} overruns {} tx_full {} max_vo {:.2} V plant time {:.4} s \
+         wall {:.3} s ({:.0} periods/s); bus {:?}",
+        s.periods,
+        s.samples_sent,
+        s.status_sent,
+        s.duty_ok,
+        s.duty_bad,
+        s.stale_duty,
+        s.pwm_timeouts,
+        s.commands_applied,
+        s.commands_rejected,
+        s.overruns,
+        s.tx_full,
+        s.max_vo_v,
+        s.plant_time_s,
+        s.wall_ns as f64 * 1e-9,
+        s.periods as f64 / (s.wall_ns as f64 * 1e-9).max(1e-9),
+        bus.stats()
+    );
+    Ok(())
+}

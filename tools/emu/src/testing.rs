@@ -1,0 +1,224 @@
+//! A minimal controller peer and a bus-free reference loop, for the
+//! lockstep tests of this crate and the vcan smoke test.
+//!
+//! Not the daemon: [`run_controller_peer`] answers each `Samples` frame with
+//! the `Duty` a [`vsc_control::Controller`] computes (enabling it once the
+//! PLL locks, as `vsc-sim` does), sends scheduled `EmuCommand`s, and records
+//! what it saw. [`reference_frames`] runs the same controller against the
+//! same plant in one thread, with the samples and the modulation passed
+//! through the codec exactly as the bus carries them: an emulator in
+//! lockstep over any bus must produce exactly these `Samples` frames.
+//!
+//! These allocate (logs); they are test tools, not RT code.
+
+use vsc_bus::{Bus, BusError, Frame, monotonic_ns};
+use vsc_control::{Controller, Duty as PlantDuty, Samples as CtlSamples};
+use vsc_plant::{Event, Load, Plant, PlantError, PlantParams, Schedule};
+use vsc_proto::{CanBase, Counter, Duty, EmuCommand, Message, MsgKind, Samples, decode, encode};
+
+/// An `EmuCommand` to send so that it acts before `Samples` number `at_sample`
+/// (0-based) is taken: it goes out just before the `Duty` answering
+/// `Samples` `at_sample - 1`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PeerEvent {
+    /// Index of the first `Samples` taken after the command (>= 1).
+    pub at_sample: u64,
+    /// The command.
+    pub cmd: EmuCommand,
+}
+
+/// Behaviour of [`run_controller_peer`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct PeerConfig {
+    /// CAN id base.
+    pub base: CanBase,
+    /// Commands, in `at_sample` order.
+    pub events: Vec<PeerEvent>,
+    /// Answer `Samples` with index < this (`u64::MAX`: always). Samples
+    /// from `resume_at` on are answered again.
+    pub answer_below: u64,
+    /// First index answered again after `answer_below` (`u64::MAX`: never).
+    pub resume_at: u64,
+    /// Return after this many `Samples`.
+    pub max_samples: u64,
+    /// Return when no frame arrives for this long \[ns\].
+    pub idle_timeout_ns: u64,
+}
+
+impl PeerConfig {
+    /// Answer every one of `max_samples` samples, no commands, 2 s idle timeout.
+    pub fn new(base: CanBase, max_samples: u64) -> Self {
+        Self {
+            base,
+            events: Vec::new(),
+            answer_below: u64::MAX,
+            resume_at: u64::MAX,
+            max_samples,
+            idle_timeout_ns: 2_000_000_000,
+        }
+    }
+}
+
+/// What the peer saw.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PeerLog {
+    /// Every `Samples` frame received, in order.
+    pub frames: Vec<Frame>,
+    /// Their decoded bus voltage \[V\].
+    pub v_o: Vec<f64>,
+    /// Their `pwm_active` flags.
+    pub pwm_active: Vec<bool>,
+    /// Their receive times \[ns, CLOCK_MONOTONIC\].
+    pub t_rx_ns: Vec<u64>,
+    /// `Duty` frames sent.
+    pub duty_sent: u64,
+    /// Frames other than `Samples` received (e.g. `StageStatus`).
+    pub other_frames: u64,
+    /// Why the peer returned: `true` = `max_samples` reached, `false` = idle.
+    pub completed: bool,
+}
+
+/// The duty the controller asks for and the `vsc-sim` enabling rule.
+fn control_step(ctl: &mut Controller, s: &Samples) -> PlantDuty {
+    let d = ctl.step(&CtlSamples {
+        v_s: s.v_s,
+        i_s: s.i_s,
+        v_o: s.v_o,
+    });
+    let st = ctl.internals();
+    if !st.enabled && st.locked {
+        ctl.set_enabled(true);
+    }
+    d
+}
+
+fn duty_msg(d: PlantDuty, answering: Counter) -> Duty {
+    Duty {
+        modulation: d.m,
+        pwm_enable: d.enable,
+        sample_counter: answering,
+    }
+}
+
+/// Answers `Samples` on `bus` with `ctl`'s duty (see the module documentation).
+pub fn run_controller_peer<B: Bus>(
+    bus: &mut B,
+    ctl: &mut Controller,
+    cfg: &PeerConfig,
+) -> Result<PeerLog, BusError> {
+    let cap = usize::try_from(cfg.max_samples.min(1 << 22)).unwrap_or(0);
+    let mut log = PeerLog {
+        frames: Vec::with_capacity(cap),
+        v_o: Vec::with_capacity(cap),
+        pwm_active: Vec::with_capacity(cap),
+        t_rx_ns: Vec::with_capacity(cap),
+        ..PeerLog::default()
+    };
+    let mut duty_counter = Counter::ZERO;
+    let mut cmd_counter = Counter::ZERO;
+    let mut next_event = 0;
+    while (log.frames.len() as u64) < cfg.max_samples {
+        let Some(rx) = bus.recv_until(monotonic_ns() + cfg.idle_timeout_ns)? else {
+            return Ok(log);
+        };
+        if cfg.base.kind_of(rx.frame.id) != Some(MsgKind::Samples) {
+            log.other_frames += 1;
+            continue;
+        }
+        let Ok(Message::Samples(s)) = decode(&rx.frame, cfg.base) else {
+            log.other_frames += 1;
+            continue;
+        };
+        let k = log.frames.len() as u64;
+        log.frames.push(rx.frame);
+        log.v_o.push(s.v_o);
+        log.pwm_active.push(s.pwm_active);
+        log.t_rx_ns.push(rx.t_rx_ns);
+        while let Some(ev) = cfg.events.get(next_event) {
+            if ev.at_sample > k + 1 {
+                break;
+            }
+            if ev.at_sample == k + 1 {
+                bus.send(&encode(&ev.cmd, cmd_counter, cfg.base).frame)?;
+                cmd_counter = cmd_counter.next();
+            }
+            next_event += 1;
+        }
+        let d = control_step(ctl, &s);
+        if k < cfg.answer_below || k >= cfg.resume_at {
+            let counter = Counter::new(rx.frame.counter()).unwrap_or(Counter::ZERO);
+            bus.send(&encode(&duty_msg(d, counter), duty_counter, cfg.base).frame)?;
+            duty_counter = duty_counter.next();
+            log.duty_sent += 1;
+        }
+    }
+    log.completed = true;
+    Ok(log)
+}
+
+/// The `Samples` frames an emulator in lockstep sends when `ctl` answers
+/// every one of `n` samples and the load commands of `events` are applied
+/// as [`PeerEvent`]s say (grid commands are not modelled here):
+/// the plant stepped with the duty of the previous sample, samples and
+/// modulation quantised by the codec, commands decoded from their frames.
+pub fn reference_frames(
+    plant: &PlantParams,
+    vo0_v: f64,
+    base: CanBase,
+    ctl: &mut Controller,
+    events: &[PeerEvent],
+    n: u64,
+) -> Result<Vec<Frame>, PlantError> {
+    let mut p = Plant::new(plant, vo0_v, Load::Open, Schedule::empty())?;
+    let ts = plant.sampling_period_s();
+    let mut pending = PlantDuty::default();
+    let mut counter = Counter::ZERO;
+    let mut out = Vec::with_capacity(usize::try_from(n).unwrap_or(0));
+    let mut last = EmuCommand::default();
+    for k in 0..n {
+        for ev in events.iter().filter(|e| e.at_sample == k && k > 0) {
+            // As the emulator: the command as decoded from its frame.
+            let f = encode(&ev.cmd, Counter::ZERO, base).frame;
+            if let Ok(Message::EmuCommand(c)) = decode(&f, base) {
+                if c.load_connect != last.load_connect || c.load_resistance != last.load_resistance
+                {
+                    p.apply(Event::SetLoad(if c.load_connect {
+                        Load::Resistor {
+                            ohm: c.load_resistance,
+                        }
+                    } else {
+                        Load::Open
+                    }))?;
+                }
+                last = c;
+            }
+        }
+        let s = p.sample();
+        let msg = Samples {
+            v_s: s.v_s,
+            i_s: s.i_s,
+            v_o: s.v_o,
+            pwm_active: pending.enable,
+            stage_fault: false,
+        };
+        let frame = encode(&msg, counter, base).frame;
+        out.push(frame);
+        let seen = match decode(&frame, base) {
+            Ok(Message::Samples(q)) => q,
+            _ => msg,
+        };
+        let d = control_step(ctl, &seen);
+        let df = encode(&duty_msg(d, counter), Counter::ZERO, base).frame;
+        let next = match decode(&df, base) {
+            Ok(Message::Duty(q)) => PlantDuty {
+                m: if q.pwm_enable { q.modulation } else { 0.0 },
+                enable: q.pwm_enable,
+            },
+            _ => PlantDuty::default(),
+        };
+        p.step(pending, ts);
+        pending = next;
+        counter = counter.next();
+    }
+    Ok(out)
+}

@@ -1,0 +1,86 @@
+//! Shared set-up of the emulator tests: design example 2 (the paper's
+//! improved PI + LPF, Co = 1.1 mF) as the plant and the controller.
+
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+
+use vsc_config::SimConfig;
+use vsc_control::Controller;
+use vsc_emu::testing::PeerEvent;
+use vsc_emu::{EmuClock, EmuConfig};
+use vsc_plant::{Fidelity, PAPER_LOAD_OHM};
+use vsc_proto::{CanBase, EmuCommand};
+
+/// `config/<name>` of the workspace.
+pub fn config_path(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../config")
+        .join(name)
+}
+
+/// Example 2 with the switched model (as its scenario asks).
+pub fn example2() -> SimConfig {
+    let mut cfg = vsc_config::load_file(&config_path("example2.toml")).expect("example2 is valid");
+    cfg.plant.fidelity = Fidelity::Switched;
+    cfg
+}
+
+/// The controller of `cfg`.
+pub fn controller(cfg: &SimConfig) -> Controller {
+    Controller::new(&cfg.controller).expect("example controller is valid")
+}
+
+/// Emulator settings for `cfg` (initial v_o from the scenario).
+pub fn emu_config(cfg: &SimConfig, clock: EmuClock, pwm_timeout_ns: u64) -> EmuConfig {
+    let mut e = EmuConfig::new(cfg.plant);
+    e.vo0_v = cfg.scenario.as_ref().map_or(e.vo0_v, |s| s.vo_init_v);
+    e.clock = clock;
+    e.pwm_timeout_ns = pwm_timeout_ns;
+    e
+}
+
+/// The paper's load as a command: connected (960 W at 400 V) or not.
+pub fn load_cmd(connect: bool) -> EmuCommand {
+    EmuCommand {
+        load_connect: connect,
+        load_resistance: if connect { PAPER_LOAD_OHM } else { 0.0 },
+        ..EmuCommand::default()
+    }
+}
+
+/// The scenario's events of `cfg` up to `n` samples, as peer commands
+/// (a load event at t acts before sample round(t / Ts), as in `vsc-sim`).
+pub fn scenario_events(cfg: &SimConfig, n: u64) -> Vec<PeerEvent> {
+    let ts = cfg.plant.sampling_period_s();
+    let sc = cfg.scenario.as_ref().expect("example2 has a scenario");
+    sc.events
+        .iter()
+        .filter_map(|ev| {
+            let at_sample = (ev.t_s / ts).round() as u64;
+            let cmd = match ev.action {
+                vsc_config::Action::LoadResistor(ohm) => EmuCommand {
+                    load_connect: true,
+                    load_resistance: ohm,
+                    ..EmuCommand::default()
+                },
+                vsc_config::Action::LoadOpen => load_cmd(false),
+                _ => return None,
+            };
+            (at_sample < n).then_some(PeerEvent { at_sample, cmd })
+        })
+        .collect()
+}
+
+/// Mean of `v[a..b]`.
+pub fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
+/// Sample index of time `t` \[s\].
+pub fn idx(cfg: &SimConfig, t: f64) -> usize {
+    (t / cfg.plant.sampling_period_s()).round() as usize
+}
+
+/// The DBC base used everywhere in the tests.
+pub const BASE: CanBase = CanBase::DEFAULT;
