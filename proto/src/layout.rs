@@ -158,8 +158,12 @@ impl SignalDef {
     /// outside `[min, max]` or NaN.
     #[inline]
     pub fn raw_from_phys(&self, value: f64) -> (i64, bool) {
-        // `!(a && b)` rather than `a || b` so that NaN counts as out of range.
-        let in_range = value >= self.min && value <= self.max;
+        // NaN compares false, so it counts as out of range. The tolerance (a
+        // billionth of a raw step) accepts a decoded extreme such as
+        // 127 * 0.05 = 6.3500000000000005 for a 6.35 maximum: rounding of
+        // `raw * factor`, not a value outside the range.
+        let tol = self.factor.abs() * 1e-9;
+        let in_range = value >= self.min - tol && value <= self.max + tol;
         let clamped = if value.is_nan() {
             0.0f64.clamp(self.min, self.max)
         } else {

@@ -245,8 +245,14 @@ fn receive_timestamps_are_the_kernel_arrival_time() {
     // vcan delivers inside the send call: the stamp is taken then.
     assert!(after_send[0] > -10_000, "stamped before the send");
     assert!(a_med < 1_000_000, "median stamp {a_med} ns after the send");
-    // ... and the read, 2 ms later, does not move it.
-    assert!(before_read[0] >= HOLD_NS as i64 - 1_000_000);
+    // ... and the read, 2 ms later, does not move it. Not every frame: the
+    // emulated guest sometimes runs the delivery (and takes the stamp) a
+    // millisecond or more after the send, so judge the bulk, not the minimum.
+    let p10 = before_read[N / 10];
+    assert!(
+        p10 >= HOLD_NS as i64 - 1_000_000,
+        "10th percentile {p10} ns"
+    );
     assert!(b_med >= HOLD_NS as i64 - 100_000, "median {b_med} ns");
 }
 

@@ -72,6 +72,8 @@ pub struct RtParams {
     pub timing: Timing,
     /// Consecutive overrunning ticks that make a deadline fault; 0 = never.
     pub overrun_limit: u32,
+    /// Hold 0 in /dev/cpu_dma_latency while running.
+    pub cpu_dma_latency_zero: bool,
 }
 
 /// `[bus]`, validated.
@@ -126,14 +128,7 @@ fn within(key: &str, v: f64, lo: f64, hi: f64) -> Result<f64, ConfigError> {
 
 /// Read and validate a daemon configuration file.
 pub fn load_daemon_file(path: &Path) -> Result<DaemonFile, ConfigError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-        path: path.display().to_string(),
-        source,
-    })?;
-    let stem = path
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
+    let (text, stem) = crate::validate::read_file(path)?;
     parse_daemon_str(&text, &stem)
 }
 
@@ -240,6 +235,7 @@ fn rt_params(r: &RawRt) -> Result<RtParams, ConfigError> {
         mlockall: r.mlockall,
         timing,
         overrun_limit: r.overrun_limit,
+        cpu_dma_latency_zero: r.cpu_dma_latency_zero,
     })
 }
 

@@ -95,6 +95,10 @@ pub struct RawRt {
     /// Consecutive overrunning ticks that make a deadline fault (0 = never).
     #[serde(default = "d_overrun_limit")]
     pub overrun_limit: u32,
+    /// Hold 0 in /dev/cpu_dma_latency while running (as cyclictest does):
+    /// idle CPUs stay out of deep idle states.
+    #[serde(default = "d_true")]
+    pub cpu_dma_latency_zero: bool,
 }
 
 impl Default for RawRt {
@@ -105,6 +109,7 @@ impl Default for RawRt {
             mlockall: true,
             timing: d_timing(),
             overrun_limit: d_overrun_limit(),
+            cpu_dma_latency_zero: true,
         }
     }
 }

@@ -156,8 +156,8 @@ pub struct SimConfig {
     pub scenario: Option<Scenario>,
 }
 
-/// Read and validate a configuration file.
-pub fn load_file(path: &Path) -> Result<SimConfig, ConfigError> {
+/// The text of a configuration file and its stem (the default name).
+pub(crate) fn read_file(path: &Path) -> Result<(String, String), ConfigError> {
     let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
         path: path.display().to_string(),
         source,
@@ -166,6 +166,12 @@ pub fn load_file(path: &Path) -> Result<SimConfig, ConfigError> {
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
+    Ok((text, stem))
+}
+
+/// Read and validate a configuration file.
+pub fn load_file(path: &Path) -> Result<SimConfig, ConfigError> {
+    let (text, stem) = read_file(path)?;
     parse_str(&text, &stem)
 }
 

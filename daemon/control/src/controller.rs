@@ -213,6 +213,7 @@ impl Controller {
     }
 
     /// One base-rate tick: samples in, duty for the next period out.
+    #[inline]
     pub fn step(&mut self, s: &Samples) -> Duty {
         let k = self.tick;
         self.tick = self.tick.wrapping_add(1);
@@ -349,6 +350,7 @@ impl Controller {
     }
 
     /// The signals after the last tick.
+    #[inline]
     pub fn internals(&self) -> Internals {
         self.last
     }

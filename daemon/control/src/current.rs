@@ -198,6 +198,7 @@ impl CurrentLoop {
 
     /// One sample: reference and measured current \[A\], grid and bus voltage
     /// \[V\] in; modulation index for the next period out.
+    #[inline]
     pub fn step(&mut self, i_ref: f64, i_s: f64, v_s: f64, v_o: f64) -> f64 {
         if !(i_ref.is_finite() && i_s.is_finite() && v_s.is_finite() && v_o.is_finite()) {
             self.u = 0.0;
@@ -234,6 +235,7 @@ impl CurrentLoop {
     }
 
     /// Commanded bridge voltage before saturation \[V\].
+    #[inline]
     pub fn u(&self) -> f64 {
         self.u
     }

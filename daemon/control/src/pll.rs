@@ -9,7 +9,12 @@
 //!    in-phase `v_alpha ~ V1 cos(theta)` and quadrature `v_beta ~ V1 sin(theta)`
 //!    signals. Discretised by Tustin with the frequency prewarped
 //!    (`tan(w Ts / 2)`), so the band-pass peak and the exact 90 deg shift sit
-//!    at `w`; `w` follows the loop's smooth frequency estimate (adaptive SOGI).
+//!    at `w`; `w` follows the loop's smooth frequency estimate (adaptive SOGI)
+//!    one sample late: the SOGI step of sample k uses the estimate after
+//!    sample k - 2. The estimate moves by far less than 0.01 rad/s per
+//!    sample, so the delay is invisible in the filter; it takes the retune
+//!    (series and a division) off the loop's sample-to-sample dependency
+//!    chain, where it would otherwise sit in series with the phase detector.
 //! 2. Park-frame phase detector `eps = atan2(v_q, v_d)` with the estimated
 //!    angle: amplitude-independent (a sag does not change the loop gain) and
 //!    linear over +-180 deg (no false lock, no slow pull-in).
@@ -54,13 +59,25 @@
 //!   `theta` by `sin_cos` every [`RESYNC_TICKS`] samples, which bounds the
 //!   drift to < 1e-12 (tested); between resyncs `sin_cos()` and `theta()`
 //!   agree to that bound, not to the last bit.
-//! - the phase detector's atan2 is [`fast::atan2`] (the series of atan,
-//!   exact to rounding, for errors up to 3.6 deg; libm beyond);
+//! - the phase detector's atan2 is, for errors up to 3.6 deg, the series of
+//!   `asin(v_q / V)` with `V = sqrt(v_alpha^2 + v_beta^2)` (equal to atan2
+//!   to rounding and the phasor's drift, see [`fast::atan2_norm`]): `1 / V` is off
+//!   the loop's chain, the division of `v_q / v_d` would be on it; libm
+//!   beyond;
 //! - the SOGI's prewarped Tustin step is solved in closed form and written
 //!   with `sin` and `1 - cos` of `w Ts` (the same series) instead of
 //!   `tan(w Ts / 2)`: one division per retune instead of a `tan` and two
 //!   divisions per sample;
-//! - theta is wrapped by adding or subtracting 2 pi (no `fmod`).
+//! - theta is wrapped by adding or subtracting 2 pi (no `fmod`);
+//! - the loop's step of theta, `w Ts = (w0 + (Kp + Ki Ts) eps) Ts` with
+//!   `w0 = w_nom + w_i` before the sample's update, is split in two
+//!   rotations of the phasor (when neither clamp of the loop acts): by
+//!   `w0 Ts`, which does not wait for eps, and by `(Kp + Ki Ts) Ts eps`.
+//!   The same step to rounding. The next sample's Park transform takes the
+//!   phasor as "before the last rotation, then that rotation" (the first
+//!   part known a sample early), so between one sample's phase error and
+//!   the next there are one short series, one rotation and the phase
+//!   detector's series.
 
 use crate::TAU;
 use crate::controller::{ControlError, PllParams};
@@ -88,6 +105,8 @@ pub struct Pll {
     v1_nom: f64,
     kp: f64,
     ki: f64,
+    /// `(Kp + Ki Ts) Ts`: the step of theta per radian of phase error.
+    g_ts: f64,
     // SOGI
     va: f64,
     vb: f64,
@@ -105,6 +124,11 @@ pub struct Pll {
     /// `cos`, `sin` of `theta_hat`, rotated each sample (see the module doc).
     cos_hat: f64,
     sin_hat: f64,
+    /// `(cos_hat, sin_hat)` is always [`Pll::rotated`]`(pre, rot)`: the
+    /// phasor before the last rotation and that rotation's `(1 - cos, sin)`
+    /// (`(0, 0)` after a resync), for the Park transform of the next sample.
+    pre: (f64, f64),
+    rot: (f64, f64),
     since_sync: u32,
     theta_out: f64,
     /// cos and sin of `theta_out`, computed once per step for the Park
@@ -130,6 +154,28 @@ pub struct Pll {
     /// Lock and unlock limits of `|omega - omega_nom|` \[rad/s\] (5 and 7.5 Hz).
     df_lock: f64,
     df_unlock: f64,
+    lim: Limits,
+}
+
+/// Products of the parameters the sample path uses, formed once (the same
+/// operations as written out in the step, so the same values).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Limits {
+    /// `Ki Ts`.
+    ki_ts: f64,
+    /// `1 - err_a`.
+    err_b: f64,
+    /// Clamp of the integrator, `+-0.25 w_nom`.
+    wi_lo: f64,
+    wi_hi: f64,
+    /// Clamp of the loop's frequency, `[0.5, 1.5] w_nom`.
+    w_lo: f64,
+    w_hi: f64,
+    /// Start (0.1), hold (0.05), lock (0.5) and unlock (0.3) levels of V1_nom.
+    v_start: f64,
+    v_hold: f64,
+    v_lock: f64,
+    v_unlock: f64,
 }
 
 impl Pll {
@@ -167,6 +213,7 @@ impl Pll {
             v1_nom: p.v1_nominal,
             kp: 2.0 * PLL_ZETA * wn,
             ki: wn * wn,
+            g_ts: (2.0 * PLL_ZETA * wn + wn * wn * ts) * ts,
             va: 0.0,
             vb: 0.0,
             v_prev: 0.0,
@@ -178,6 +225,8 @@ impl Pll {
             theta_hat: 0.0,
             cos_hat: 1.0,
             sin_hat: 0.0,
+            pre: (1.0, 0.0),
+            rot: (0.0, 0.0),
             since_sync: 0,
             theta_out: 0.0,
             cos_out: 1.0,
@@ -197,6 +246,18 @@ impl Pll {
             locked: false,
             df_lock: 5.0 * TAU,
             df_unlock: 7.5 * TAU,
+            lim: Limits {
+                ki_ts: wn * wn * ts,
+                err_b: 1.0 - (-ts / ERR_FILTER_S).exp(),
+                wi_lo: -0.25 * omega_nom,
+                wi_hi: 0.25 * omega_nom,
+                w_lo: 0.5 * omega_nom,
+                w_hi: 1.5 * omega_nom,
+                v_start: 0.1 * p.v1_nominal,
+                v_hold: 0.05 * p.v1_nominal,
+                v_lock: 0.5 * p.v1_nominal,
+                v_unlock: 0.3 * p.v1_nominal,
+            },
         };
         pll.set_sogi_omega(omega_nom);
         Ok(pll)
@@ -213,10 +274,20 @@ impl Pll {
     /// `sin` and `1 - cos` of `w Ts` ([`fast::versin_sin`]) and one division,
     /// which [`Pll::sogi_step`] applies after the numerators (the division
     /// runs beside them rather than before them on the loop's chain).
+    #[inline]
     fn set_sogi_omega(&mut self, w: f64) {
         if w != self.sogi_omega {
-            self.sogi_omega = w;
             let (vc, sn) = fast::versin_sin(w * self.ts);
+            self.set_sogi_with(w, vc, sn);
+        }
+    }
+
+    /// [`Pll::set_sogi_omega`] given `(vc, sn) = fast::versin_sin(w * ts)`,
+    /// which the sample path has already computed for the phasor.
+    #[inline]
+    fn set_sogi_with(&mut self, w: f64, vc: f64, sn: f64) {
+        if w != self.sogi_omega {
+            self.sogi_omega = w;
             let hk = 0.5 * SOGI_K;
             let ks = hk * sn;
             self.sogi_c = [sn, 1.0 - vc, ks, hk * vc, 1.0 / (1.0 + ks)];
@@ -238,26 +309,44 @@ impl Pll {
     fn resync(&mut self) {
         (self.sin_hat, self.cos_hat) = self.theta_hat.sin_cos();
         self.since_sync = 0;
+        self.pre = (self.cos_hat, self.sin_hat);
+        self.rot = (0.0, 0.0);
+    }
+
+    /// The phasor `pre` turned by `rot = (1 - cos, sin)` of an angle,
+    /// which is how the phasor is always made (see [`Pll::pre`]).
+    #[inline(always)]
+    fn rotated(pre: (f64, f64), rot: (f64, f64)) -> (f64, f64) {
+        // z exp(j a) = z - z (1 - cos a) + j z sin a: small corrections
+        // added to the phasor, the most accurate form.
+        let ((c, s), (vc, sn)) = (pre, rot);
+        (c - (c * vc + s * sn), s + (c * sn - s * vc))
     }
 
     /// `theta_hat += w Ts` (wrapped), its phasor rotated along.
+    #[inline]
     fn advance(&mut self, w: f64) {
         let a = w * self.ts;
+        let (vc, sn) = fast::versin_sin(a);
+        self.advance_by(a, vc, sn);
+    }
+
+    /// [`Pll::advance`] by the angle `a` with `(vc, sn) = versin_sin(a)`.
+    #[inline]
+    fn advance_by(&mut self, a: f64, vc: f64, sn: f64) {
         self.theta_hat = wrap(self.theta_hat + a);
         self.since_sync += 1;
         if self.since_sync >= RESYNC_TICKS {
             self.resync();
         } else {
-            // z exp(j a) = z - z (1 - cos a) + j z sin a: small corrections
-            // added to the phasor, the most accurate form.
-            let (vc, sn) = fast::versin_sin(a);
-            let (c, s) = (self.cos_hat, self.sin_hat);
-            self.cos_hat = c - (c * vc + s * sn);
-            self.sin_hat = s + (c * sn - s * vc);
+            self.pre = (self.cos_hat, self.sin_hat);
+            self.rot = (vc, sn);
+            (self.cos_hat, self.sin_hat) = Self::rotated(self.pre, self.rot);
         }
     }
 
     /// Processes one grid-voltage sample \[V\].
+    #[inline]
     pub fn step(&mut self, v_s: f64) {
         if !v_s.is_finite() {
             self.theta_out = self.theta_hat;
@@ -272,7 +361,7 @@ impl Pll {
         self.average(amp);
 
         if !self.started {
-            if amp > 0.1 * self.v1_nom {
+            if amp > self.lim.v_start {
                 self.start_count += 1;
             } else {
                 self.start_count = 0;
@@ -284,27 +373,65 @@ impl Pll {
             }
         }
 
-        let mut w = self.omega_nom + self.omega_i;
+        let w0 = self.omega_nom + self.omega_i;
         let (s, c) = (self.sin_hat, self.cos_hat);
+        self.theta_out = self.theta_hat;
+        (self.sin_out, self.cos_out) = (s, c);
+        let a0 = w0 * self.ts;
+        let (vc0, sn0) = fast::versin_sin(a0);
         if self.started {
-            let vd = self.va * c + self.vb * s;
-            let vq = -self.va * s + self.vb * c;
+            // The step of theta is `(w0 + g eps) Ts`, w0 the frequency before
+            // this sample's correction (see the module doc): the phasor is
+            // turned by `w0 Ts` while eps is being computed, by `g eps Ts`
+            // once it is known.
+            let (c0, s0) = Self::rotated((c, s), (vc0, sn0));
+            // Park with the phasor `pre` turned by `rot`: `y` with `pre`
+            // first (it was known a sample ago), turned by `rot` after;
+            // so the last rotation (by the previous sample's g eps Ts)
+            // enters once, not through the phasor and the transform.
+            let (pc, ps) = self.pre;
+            let (rvc, rsn) = self.rot;
+            let (yr, yi) = (self.va * pc + self.vb * ps, self.vb * pc - self.va * ps);
+            let vd = yr - (yr * rvc - yi * rsn);
+            let vq = yi - (yi * rvc + yr * rsn);
             // Hold the loop (eps = 0, theta coasts) when the amplitude is below
             // 5 % of nominal (the phase is noise) or has just collapsed below
             // half its half-cycle average (grid loss: the SOGI's decaying,
             // non-oscillating free response would drag the frequency away).
-            let hold = amp < 0.05 * self.v1_nom || amp < 0.5 * self.v1;
-            let eps = if hold { 0.0 } else { fast::atan2(vq, vd) };
-            self.omega_i = (self.omega_i + self.ki * self.ts * eps)
-                .clamp(-0.25 * self.omega_nom, 0.25 * self.omega_nom);
-            w = (self.omega_nom + self.omega_i + self.kp * eps)
-                .clamp(0.5 * self.omega_nom, 1.5 * self.omega_nom);
-            self.err_f = self.err_a * self.err_f + (1.0 - self.err_a) * eps.abs();
+            let hold = amp < self.lim.v_hold || amp < 0.5 * self.v1;
+            let eps = if hold {
+                0.0
+            } else {
+                // |(vd, vq)| = amp: the rotation by the unit phasor keeps
+                // it, to the phasor's < 1e-12 drift.
+                fast::atan2_norm(vq, vd, amp)
+            };
+            let wi = self.omega_i + self.lim.ki_ts * eps;
+            self.omega_i = wi.clamp(self.lim.wi_lo, self.lim.wi_hi);
+            let w = self.omega_nom + self.omega_i + self.kp * eps;
+            let w_c = w.clamp(self.lim.w_lo, self.lim.w_hi);
+            self.err_f = self.err_a * self.err_f + self.lim.err_b * eps.abs();
+            if wi == self.omega_i && w == w_c {
+                let b = self.g_ts * eps;
+                self.theta_hat = wrap(self.theta_hat + (a0 + b));
+                self.since_sync += 1;
+                if self.since_sync >= RESYNC_TICKS {
+                    self.resync();
+                } else {
+                    self.pre = (c0, s0);
+                    self.rot = fast::versin_sin(b);
+                    (self.cos_hat, self.sin_hat) = Self::rotated(self.pre, self.rot);
+                }
+            } else {
+                // A clamp acts: w is not w0 + g eps.
+                self.advance(w_c);
+            }
+        } else {
+            self.advance_by(a0, vc0, sn0);
         }
-        self.theta_out = self.theta_hat;
-        (self.sin_out, self.cos_out) = (s, c);
-        self.advance(w);
-        self.set_sogi_omega(self.omega());
+        // The SOGI's next step runs at w0, the estimate one sample old (see
+        // the module doc), whose series the phasor rotation computed.
+        self.set_sogi_with(w0, vc0, sn0);
         self.update_lock();
     }
 
@@ -315,6 +442,7 @@ impl Pll {
     /// `M = [[-k, -1], [1, 0]]`; solved in closed form (det `1 + k p + p^2`),
     /// the step is [`Pll::sogi_step`] with the coefficients
     /// [`Pll::set_sogi_omega`] keeps.
+    #[inline]
     fn sogi(&mut self, v: f64) {
         let (va, vb) = self.sogi_step(self.va, self.vb, v + self.v_prev);
         if va.is_finite() && vb.is_finite() {
@@ -324,6 +452,7 @@ impl Pll {
         }
     }
 
+    #[inline]
     fn average(&mut self, x: f64) {
         let n = self.maf_n;
         let idx = self.maf_idx.min(n - 1);
@@ -349,22 +478,26 @@ impl Pll {
         };
     }
 
+    #[inline]
     fn update_lock(&mut self) {
         let dw = (self.omega() - self.omega_nom).abs();
-        let good = self.started
-            && self.err_f < LOCK_ERR_RAD
-            && self.v1 > 0.5 * self.v1_nom
-            && dw < self.df_lock;
-        let bad = !self.started
-            || self.err_f > UNLOCK_ERR_RAD
-            || self.v1 < 0.3 * self.v1_nom
-            || dw > self.df_unlock;
+        // Locked, only the unlock test matters; unlocked, only the lock test.
         if self.locked {
+            let bad = !self.started
+                || self.err_f > UNLOCK_ERR_RAD
+                || self.v1 < self.lim.v_unlock
+                || dw > self.df_unlock;
             if bad {
                 self.locked = false;
                 self.lock_count = 0;
             }
-        } else if good {
+            return;
+        }
+        let good = self.started
+            && self.err_f < LOCK_ERR_RAD
+            && self.v1 > self.lim.v_lock
+            && dw < self.df_lock;
+        if good {
             self.lock_count = self.lock_count.saturating_add(1);
             if self.lock_count >= self.lock_n {
                 self.locked = true;
@@ -375,36 +508,43 @@ impl Pll {
     }
 
     /// Grid phase at the last sample \[rad\], in (-pi, pi].
+    #[inline]
     pub fn theta(&self) -> f64 {
         self.theta_out
     }
 
     /// `(sin theta, cos theta)` of [`Self::theta`], already computed.
+    #[inline]
     pub fn sin_cos(&self) -> (f64, f64) {
         (self.sin_out, self.cos_out)
     }
 
     /// Grid angular frequency estimate \[rad/s\] (smooth: the loop integrator).
+    #[inline]
     pub fn omega(&self) -> f64 {
         self.omega_nom + self.omega_i
     }
 
     /// Nominal angular frequency \[rad/s\].
+    #[inline]
     pub fn omega_nominal(&self) -> f64 {
         self.omega_nom
     }
 
     /// Peak fundamental voltage estimate \[V\].
+    #[inline]
     pub fn v1(&self) -> f64 {
         self.v1
     }
 
     /// Nominal V1 \[V\].
+    #[inline]
     pub fn v1_nominal(&self) -> f64 {
         self.v1_nom
     }
 
     /// Lock flag (see the module doc for the criterion).
+    #[inline]
     pub fn locked(&self) -> bool {
         self.locked
     }

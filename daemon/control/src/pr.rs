@@ -97,8 +97,10 @@ pub(crate) mod fast {
     pub(crate) const SHORT_RAD: f64 = 1.0 / 32.0;
     /// Upper |a| of the long series of [`versin_sin`].
     pub(crate) const LONG_RAD: f64 = 0.25;
-    /// Upper |y / x| (x > 0) of the series of [`atan2`]: 3.58 deg.
+    /// Upper |y / x| (x > 0) of the series of [`atan2_norm`]: 3.58 deg.
     pub(crate) const ATAN_RATIO: f64 = 1.0 / 16.0;
+    /// Upper |s| of the short series of [`atan2_norm`] (0.056 deg).
+    pub(crate) const ASIN_SHORT: f64 = 1.0 / 1024.0;
 
     /// `(1 - cos a, sin a)`, the versine without cancellation.
     ///
@@ -142,22 +144,36 @@ pub(crate) mod fast {
         }
     }
 
-    /// `atan2(y, x)`: for `x > 0` and `|y| <= x / 16` the series of
-    /// `atan(y / x)` to r^13 (alternating, truncation relative to the value
-    /// below `r^14 / 15 < 1e-18`), evaluated by Estrin's scheme (short
-    /// dependency chain); libm otherwise (and for NaN).
+    /// `atan2(y, x)` given `norm = sqrt(x^2 + y^2)`: for `x > 0` and
+    /// `|y| <= x / 16` it is `asin(y / norm)` by its series (to s^5 for
+    /// `|s| <= 1/1024`, the short chain a locked PLL runs on, else to s^13, all
+    /// terms positive, truncation relative to the value below
+    /// `0.014 s^14 / (1 - s^2) < 3e-19` for `s <= sin(atan(1/16))`),
+    /// evaluated by Estrin's scheme; libm's atan2 otherwise (and for NaN).
+    ///
+    /// Why the norm: where it is known independently of the direction (the
+    /// PLL's Park frame, whose norm is the SOGI amplitude whatever the
+    /// estimated angle), `1 / norm` is off the dependency chain through
+    /// `y`, which then carries one multiplication instead of the division
+    /// of `atan(y / x)`. The result is as exact as `norm` is.
     #[inline]
-    pub(crate) fn atan2(y: f64, x: f64) -> f64 {
+    pub(crate) fn atan2_norm(y: f64, x: f64, norm: f64) -> f64 {
         if x > 0.0 && y.abs() <= ATAN_RATIO * x {
-            let r = y / x;
-            let z = r * r;
+            let s = y * (1.0 / norm);
+            let z = s * s;
+            if s.abs() <= ASIN_SHORT {
+                // A locked loop's error: to s^5, truncation relative to the
+                // value below `(5/112) s^6 < 5e-20`.
+                return s + (s * z) * ((1.0 / 6.0) + z * (3.0 / 40.0));
+            }
             let z2 = z * z;
             let z4 = z2 * z2;
-            let p01 = 1.0 - z * (1.0 / 3.0);
-            let p23 = (1.0 / 5.0) - z * (1.0 / 7.0);
-            let p45 = (1.0 / 9.0) - z * (1.0 / 11.0);
-            let p = p01 + z2 * p23 + z4 * (p45 + z2 * (1.0 / 13.0));
-            r * p
+            let p01 = (1.0 / 6.0) + z * (3.0 / 40.0);
+            let p23 = (5.0 / 112.0) + z * (35.0 / 1152.0);
+            let p45 = (63.0 / 2816.0) + z * (231.0 / 13312.0);
+            let p = p01 + z2 * p23 + z4 * p45;
+            // The leading term added last: the sum rounds once, near s.
+            s + (s * z) * p
         } else {
             y.atan2(x)
         }
@@ -238,6 +254,7 @@ impl Resonator {
     }
 
     /// Sets the amplitude limit (> 0; otherwise ignored).
+    #[inline]
     pub fn set_limit(&mut self, limit: f64) {
         if limit > 0.0 && !limit.is_nan() {
             self.limit = limit;
@@ -245,11 +262,13 @@ impl Resonator {
     }
 
     /// Output `y[k]` (depends on past errors only).
+    #[inline]
     pub fn output(&self) -> f64 {
         self.cos_phi * self.x1 - self.sin_phi * self.x2
     }
 
     /// Advances the state with the error `e[k]` (non-finite: [`Self::hold`]).
+    #[inline]
     pub fn update(&mut self, e: f64) {
         let e = if e.is_finite() { e } else { 0.0 };
         let x1 = self.rc * self.x1 - self.rs * self.x2 + self.b1 * e;
@@ -259,10 +278,12 @@ impl Resonator {
 
     /// Advances the state without input (anti-windup): the oscillation keeps
     /// its amplitude and phase progression.
+    #[inline]
     pub fn hold(&mut self) {
         self.update(0.0);
     }
 
+    #[inline]
     fn set_state(&mut self, x1: f64, x2: f64) {
         if !(x1.is_finite() && x2.is_finite()) {
             return;
@@ -357,6 +378,7 @@ impl Pr {
 
     /// Output for the error `e[k]`: `Kp e[k] + sum y_h[k]` (the resonators'
     /// part depends on past errors only). Does not advance the state.
+    #[inline]
     pub fn output(&self, e: f64) -> f64 {
         let mut y = self.kp * e;
         for (r, on) in self.res.iter().zip(self.active) {
@@ -369,6 +391,7 @@ impl Pr {
 
     /// Advances the active resonators with `e[k]`, or holds them (`hold`:
     /// anti-windup while the actuator saturates).
+    #[inline]
     pub fn advance(&mut self, e: f64, hold: bool) {
         for (r, on) in self.res.iter_mut().zip(self.active) {
             if on {
@@ -389,10 +412,14 @@ impl Pr {
         }
     }
 
-    /// Amplitude limit of every resonator's state.
+    /// Amplitude limit of every active resonator's state (the inactive ones
+    /// never advance, so their limit never acts).
+    #[inline]
     pub fn set_limit(&mut self, limit: f64) {
-        for r in &mut self.res {
-            r.set_limit(limit);
+        for (r, on) in self.res.iter_mut().zip(self.active) {
+            if on {
+                r.set_limit(limit);
+            }
         }
     }
 
@@ -462,12 +489,15 @@ mod tests {
             let phi = f64::from(k) * 1.6e-4; // +-3.2 rad
             for m in [1e-3, 1.0, 325.0] {
                 let (y, x) = (m * phi.sin(), m * phi.cos());
-                w_a = w_a.max(rel(fast::atan2(y, x), y.atan2(x), 1e-300));
+                let got = fast::atan2_norm(y, x, x.hypot(y));
+                w_a = w_a.max(rel(got, y.atan2(x), 1e-300));
             }
         }
         assert!(w_a < 4.5e-16, "atan2 {w_a:e}");
-        assert!(fast::atan2(f64::NAN, 1.0).is_nan() && fast::atan2(0.0, f64::NAN).is_nan());
-        assert_eq!(fast::atan2(0.0, 1.0), 0.0);
+        let nan = f64::NAN;
+        assert!(fast::atan2_norm(nan, 1.0, 1.0).is_nan());
+        assert!(fast::atan2_norm(0.0, nan, 1.0).is_nan());
+        assert_eq!(fast::atan2_norm(0.0, 1.0, 1.0), 0.0);
     }
 
     #[test]

@@ -2,13 +2,14 @@
 //! one process over the in-process [`LoopbackBus`], with the paper's
 //! sequence played by a [`Sequencer`] on the stage's side of the bus.
 //!
-//! The sequencer is not on the RT thread: it wraps the emulator's bus end
-//! ([`StageSide`]) and slips `EmuCommand` frames into the emulator's receive
-//! stream when the stage's own sample clock reaches each event (load
-//! connection, disconnection). Timing the events by the samples the stage
-//! has sent, rather than by wall time, makes a lockstep run deterministic
-//! and keeps a realtime run's events on the plant's time axis. When the run
-//! length is reached it raises the daemon's stop flag.
+//! The sequencer (`vsc_emu::sequence`, shared with `vsc-emu --sequence`) is
+//! not on the RT thread: it wraps the emulator's bus end ([`StageSide`]) and
+//! slips `EmuCommand` frames into the emulator's receive stream when the
+//! stage's own sample clock reaches each event (load connection,
+//! disconnection). Timing the events by the samples the stage has sent,
+//! rather than by wall time, makes a lockstep run deterministic and keeps a
+//! realtime run's events on the plant's time axis. When the run length is
+//! reached it raises the daemon's stop flag.
 //!
 //! The emulator runs on its own thread (realtime clock by default,
 //! `--lockstep` for deterministic runs). In lockstep, wall-clock timeouts
@@ -16,13 +17,14 @@
 //! are stretched to seconds and overruns never fault.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
+use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
 
-use vsc_bus::{Bus, BusError, LoopbackBus, RxFrame, monotonic_ns};
+use vsc_bus::{BusError, LoopbackBus};
 use vsc_config::daemon::Timing;
 use vsc_emu::{EmuClock, EmuConfig, EmuStats, Emulator};
 use vsc_plant::Load;
-use vsc_proto::{CanBase, Counter, EmuCommand, MsgKind, encode};
+
+pub use vsc_emu::sequence::{SeqEvent, Sequencer, StageSide, acting_sample, paper_sequence};
 
 use crate::config::Settings;
 use crate::session::{self, RunReport, SessionError, SessionOptions};
@@ -32,135 +34,6 @@ use crate::summary::StepEvent;
 const LOOPBACK_CAPACITY: usize = 1024;
 /// Lockstep: wall-clock timeouts long enough never to fire on a loaded box.
 const LOCKSTEP_TIMEOUT_NS: u64 = 2_000_000_000;
-
-/// One timed command of the sequence.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SeqEvent {
-    /// Plant time \[s\].
-    pub t_s: f64,
-    /// The whole desired emulator state from then on.
-    pub command: EmuCommand,
-}
-
-/// The paper's sequence (section 6): connect `load_ohm` at `connect_s`,
-/// disconnect at `disconnect_s`.
-pub fn paper_sequence(load_ohm: f64, connect_s: f64, disconnect_s: f64) -> Vec<SeqEvent> {
-    let on = EmuCommand {
-        load_connect: true,
-        load_resistance: load_ohm,
-        ..EmuCommand::default()
-    };
-    let off = EmuCommand {
-        load_connect: false,
-        ..on
-    };
-    vec![
-        SeqEvent {
-            t_s: connect_s,
-            command: on,
-        },
-        SeqEvent {
-            t_s: disconnect_s,
-            command: off,
-        },
-    ]
-}
-
-/// Plays timed `EmuCommand`s into the stage's receive stream.
-#[derive(Debug)]
-pub struct Sequencer {
-    events: Vec<SeqEvent>,
-    next: usize,
-    /// Sample sequence number from which event i acts (u64::MAX = not yet).
-    applied: Arc<Vec<AtomicU64>>,
-    counter: Counter,
-    dt_s: f64,
-    end_samples: u64,
-    stop_daemon: Arc<AtomicBool>,
-}
-
-impl Sequencer {
-    /// `events` in time order; the run ends after `duration_s` of samples.
-    pub fn new(
-        events: Vec<SeqEvent>,
-        dt_s: f64,
-        duration_s: f64,
-        stop_daemon: Arc<AtomicBool>,
-    ) -> Self {
-        let applied = Arc::new(events.iter().map(|_| AtomicU64::new(u64::MAX)).collect());
-        Self {
-            events,
-            next: 0,
-            applied,
-            counter: Counter::ZERO,
-            dt_s,
-            end_samples: (duration_s / dt_s).round() as u64,
-            stop_daemon,
-        }
-    }
-
-    /// Where each event took effect (sample sequence numbers).
-    pub fn applied(&self) -> Arc<Vec<AtomicU64>> {
-        Arc::clone(&self.applied)
-    }
-}
-
-/// The emulator's end of the bus with the sequencer in front of it.
-pub struct StageSide<B: Bus> {
-    inner: B,
-    base: CanBase,
-    seq: Sequencer,
-    samples_sent: u64,
-}
-
-impl<B: Bus> StageSide<B> {
-    /// Wraps `inner`.
-    pub fn new(inner: B, base: CanBase, seq: Sequencer) -> Self {
-        Self {
-            inner,
-            base,
-            seq,
-            samples_sent: 0,
-        }
-    }
-
-    /// The next due command as a frame: a command acts from the next sample
-    /// on, so it is due once that sample's time reaches the event's.
-    fn due(&mut self) -> Option<RxFrame> {
-        let ev = self.seq.events.get(self.seq.next)?;
-        let next_sample = self.samples_sent;
-        if self.samples_sent == 0 || (next_sample as f64 + 0.5) * self.seq.dt_s < ev.t_s {
-            return None;
-        }
-        let f = encode(&ev.command, self.seq.counter, self.base).frame;
-        self.seq.counter = self.seq.counter.next();
-        self.seq.applied[self.seq.next].store(next_sample, Relaxed);
-        self.seq.next += 1;
-        Some(RxFrame {
-            frame: f,
-            t_rx_ns: monotonic_ns(),
-        })
-    }
-}
-
-impl<B: Bus> Bus for StageSide<B> {
-    fn send(&mut self, f: &vsc_proto::Frame) -> Result<(), BusError> {
-        if f.id == self.base.id(MsgKind::Samples) {
-            self.samples_sent += 1;
-            if self.samples_sent > self.seq.end_samples {
-                self.seq.stop_daemon.store(true, Relaxed);
-            }
-        }
-        self.inner.send(f)
-    }
-
-    fn recv_until(&mut self, deadline_ns: u64) -> Result<Option<RxFrame>, BusError> {
-        if let Some(rx) = self.due() {
-            return Ok(Some(rx));
-        }
-        self.inner.recv_until(deadline_ns)
-    }
-}
 
 /// Options of an `--emulate` run.
 #[derive(Clone, Copy, Debug)]
@@ -230,6 +103,7 @@ pub fn run(
         priority: f.rt.priority.map(|p| p.saturating_sub(1).max(1)),
         cpu: None,
         mlockall: false,
+        cpu_dma_latency_zero: false,
         ..f.rt
     };
     let emu_thread = std::thread::Builder::new()

@@ -5,7 +5,11 @@
 //! - `vscd --emulate [CONFIG] [--lockstep]`: daemon and emulated stage in
 //!   one process, the paper's sequence, live status and summary;
 //! - `vscd [--interface IF] [CONFIG]`: the daemon on a CAN interface until
-//!   SIGINT/SIGTERM.
+//!   SIGINT/SIGTERM; with `--stage-sequence` the stage is known to play the
+//!   configuration's `[daemon]` load sequence by its own sample count
+//!   (`vsc-emu --sequence`), so the summary measures the steps at those
+//!   samples (the daemon must have seen the stage's first sample);
+//! - `--json FILE` also writes the summary as JSON.
 //!
 //! Exit codes: 0 ok, 2 configuration error, 3 bus error, 1 other.
 
@@ -44,9 +48,38 @@ struct Cli {
     /// Write the recorded ticks as CSV to FILE at the end.
     #[arg(long, value_name = "FILE")]
     record: Option<PathBuf>,
+    /// Write the summary as JSON to FILE at the end.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+    /// On an interface: the stage plays the config's [daemon] load sequence
+    /// by its own sample count (vsc-emu --sequence); measure the steps there.
+    #[arg(long, conflicts_with = "emulate")]
+    stage_sequence: bool,
     /// No live status line.
     #[arg(long, short)]
     quiet: bool,
+}
+
+/// The load steps of the `[daemon]` sequence on the stage's sample axis, as
+/// `vsc_emu::sequence` applies them.
+fn stage_steps(settings: &config::Settings) -> Vec<vscd::summary::StepEvent> {
+    let d = &settings.file.daemon;
+    let dt = 1.0 / settings.file.rig.controller.f_sample_hz;
+    emulate::paper_sequence(d.load_ohm, d.connect_s, d.disconnect_s)
+        .iter()
+        .map(|e| vscd::summary::StepEvent {
+            seq: emulate::acting_sample(e.t_s, dt),
+            connect: e.command.load_connect,
+        })
+        .collect()
+}
+
+fn write_json(path: Option<&std::path::Path>, summary: Option<&vscd::summary::Summary>) {
+    let Some(path) = path else { return };
+    let text = summary.map_or_else(|| "null".to_string(), |s| s.to_json());
+    if let Err(e) = std::fs::write(path, text + "\n") {
+        eprintln!("vscd: cannot write {}: {e}", path.display());
+    }
 }
 
 fn fail(e: &Error) -> ExitCode {
@@ -126,6 +159,7 @@ fn main() -> ExitCode {
         };
         emulate::run(&settings, opts, term).map(|r| {
             write_record(cli.record.as_deref(), &r.run.records);
+            write_json(cli.json.as_deref(), r.run.summary.as_ref());
             let mut s = r.run.summary.map(|s| s.to_string()).unwrap_or_default();
             if r.run.interrupted {
                 s.push_str("  stopped early by SIGINT/SIGTERM\n");
@@ -148,8 +182,12 @@ fn main() -> ExitCode {
             .interface
             .clone()
             .unwrap_or_else(|| settings.file.bus.interface.clone());
-        rig::run(&settings, &iface, term, status).map(|r| {
+        rig::run(&settings, &iface, term, status).map(|mut r| {
+            if cli.stage_sequence {
+                r.finish(&settings, &stage_steps(&settings));
+            }
             write_record(cli.record.as_deref(), &r.records);
+            write_json(cli.json.as_deref(), r.summary.as_ref());
             let mut s = r.summary.map(|s| s.to_string()).unwrap_or_default();
             if r.interrupted {
                 s.push_str("  stopped by SIGINT/SIGTERM\n");

@@ -43,12 +43,14 @@ pub struct RtReport {
     pub affinity: Step,
     /// Requested CPU.
     pub cpu: Option<usize>,
+    /// 0 held in /dev/cpu_dma_latency (PM QoS).
+    pub pm_qos: Step,
 }
 
 impl RtReport {
     /// Everything that was requested was done.
     pub fn all_ok(&self) -> bool {
-        ![self.fifo, self.mlock, self.affinity]
+        ![self.fifo, self.mlock, self.affinity, self.pm_qos]
             .iter()
             .any(|s| matches!(s, Step::Failed(_)))
     }
@@ -67,6 +69,12 @@ impl RtReport {
         if let (Step::Failed(e), Some(c)) = (self.affinity, self.cpu) {
             problems.push(format!("pinning to CPU {c} refused ({})", errno(e)));
         }
+        if let Step::Failed(e) = self.pm_qos {
+            problems.push(format!(
+                "holding 0 in /dev/cpu_dma_latency refused ({})",
+                errno(e)
+            ));
+        }
         if problems.is_empty() {
             let sched = match self.priority {
                 Some(p) if self.fifo == Step::Done => format!("SCHED_FIFO priority {p}"),
@@ -81,7 +89,12 @@ impl RtReport {
                 (Step::Done, Some(c)) => format!(", pinned to CPU {c}"),
                 _ => String::new(),
             };
-            format!("vscd: real-time thread on {sched}{mlock}{cpu}")
+            let qos = if self.pm_qos == Step::Done {
+                ", CPU idle exit latency 0 (/dev/cpu_dma_latency)"
+            } else {
+                ""
+            };
+            format!("vscd: real-time thread on {sched}{mlock}{cpu}{qos}")
         } else {
             format!(
                 "vscd: WARNING: no real-time guarantees: {}. Running on the normal scheduler; \
@@ -153,12 +166,43 @@ pub fn setup(p: &RtParams) -> RtReport {
             }
         }
     };
+    let pm_qos = if p.cpu_dma_latency_zero {
+        hold_zero_dma_latency()
+    } else {
+        Step::Skipped
+    };
     RtReport {
         fifo,
         priority: p.priority,
         mlock,
         affinity,
         cpu: p.cpu,
+        pm_qos,
+    }
+}
+
+/// Writes 0 to /dev/cpu_dma_latency and keeps the file open for the rest of
+/// the process, as cyclictest does by default: the kernel's PM QoS then keeps
+/// idle CPUs out of idle states with an exit latency, so a wake-up is not
+/// delayed by the CPU coming out of deep idle (on a KVM guest with the
+/// haltpoll idle driver this alone moves the p99 wake latency by tens of
+/// percent). The request ends when the process exits. Idempotent.
+fn hold_zero_dma_latency() -> Step {
+    use std::io::Write;
+    use std::sync::OnceLock;
+    static HELD: OnceLock<std::fs::File> = OnceLock::new();
+    if HELD.get().is_some() {
+        return Step::Done;
+    }
+    let opened = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency");
+    match opened.and_then(|mut f| f.write_all(&0i32.to_ne_bytes()).map(|()| f)) {
+        Ok(f) => {
+            let _ = HELD.set(f);
+            Step::Done
+        }
+        Err(e) => Step::Failed(e.raw_os_error().unwrap_or(libc::EIO)),
     }
 }
 
@@ -263,6 +307,7 @@ mod tests {
             mlockall: false,
             timing: vsc_config::daemon::Timing::Sample,
             overrun_limit: 0,
+            cpu_dma_latency_zero: false,
         });
         assert_eq!(
             (r.fifo, r.mlock, r.affinity),
@@ -276,12 +321,35 @@ mod tests {
             mlock: Step::Done,
             affinity: Step::Skipped,
             cpu: None,
+            pm_qos: Step::Failed(libc::EACCES),
         };
         assert!(!refused.all_ok());
         let m = refused.message();
         assert!(
-            m.contains("WARNING") && m.contains("SCHED_FIFO priority 80"),
+            m.contains("WARNING")
+                && m.contains("SCHED_FIFO priority 80")
+                && m.contains("/dev/cpu_dma_latency"),
             "{m}"
         );
+    }
+
+    #[test]
+    fn zero_dma_latency_is_held_where_the_device_is_writable() {
+        let r = setup(&RtParams {
+            priority: None,
+            cpu: None,
+            mlockall: false,
+            timing: vsc_config::daemon::Timing::Sample,
+            overrun_limit: 0,
+            cpu_dma_latency_zero: true,
+        });
+        let writable = std::fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/cpu_dma_latency")
+            .is_ok();
+        assert_eq!(r.pm_qos == Step::Done, writable, "{r:?}");
+        if writable {
+            assert!(r.message().contains("cpu_dma_latency"), "{}", r.message());
+        }
     }
 }

@@ -91,6 +91,7 @@ impl RunReport {
                 vo_ref_v: f.rig.controller.vo_ref_v,
                 steps,
                 rt: rt_line.split(';').next().unwrap_or(""),
+                voltage_divider: f.rig.controller.voltage_divider,
             },
         ));
     }

@@ -109,14 +109,20 @@ pub struct Summary {
     pub harmonics: Option<Harmonics>,
     /// Mean v_o in the window \[V\].
     pub vo_mean_v: Option<f64>,
-    /// The 20 kHz group.
+    /// Rate of the base group (sampling, current loop) \[Hz\].
+    pub base_hz: f64,
+    /// Rate of the slow group (DC-bus loop) \[Hz\].
+    pub slow_hz: f64,
+    /// The base group (every tick).
     pub base: GroupFigures,
-    /// The 4 kHz group (ticks in which the DC-bus loop ran).
+    /// The slow group (ticks in which the DC-bus loop ran).
     pub slow: GroupFigures,
     /// Stale samples.
     pub stale_samples: u64,
     /// E2E-rejected Samples frames.
     pub e2e_errors: u64,
+    /// Of them, Samples frames with a wrong CRC.
+    pub e2e_wrong_crc: u64,
     /// Samples reported lost by the alive counter.
     pub samples_lost: u64,
     /// Bus errors.
@@ -144,6 +150,8 @@ pub struct RunFacts<'a> {
     pub steps: &'a [StepEvent],
     /// RT set-up line.
     pub rt: &'a str,
+    /// The DC-bus loop runs every this many ticks.
+    pub voltage_divider: u32,
 }
 
 /// v_o and i_s on the sample grid from the first recorded sequence number
@@ -244,11 +252,14 @@ pub fn summarize(records: &[Record], out: &LoopOutcome, f: &RunFacts<'_>) -> Sum
         slow: GroupFigures::of(m.group(Group::Slow)),
         stale_samples: m.stale_samples,
         e2e_errors: out.e2e.errors(),
+        e2e_wrong_crc: out.e2e.wrong_crc,
         samples_lost: out.e2e.lost,
         bus_errors: out.bus_errors,
         records_dropped: out.records_dropped,
         faults: out.faults_seen.names().collect(),
         rt: f.rt.to_string(),
+        base_hz: 1.0 / dt,
+        slow_hz: 1.0 / (dt * f64::from(f.voltage_divider.max(1))),
     }
 }
 
@@ -300,14 +311,18 @@ impl fmt::Display for Summary {
             _ => writeln!(f, "  steady state: not enough recorded for one grid cycle")?,
         }
         writeln!(f, "  deadlines ({}):", self.rt)?;
-        for (name, g) in [
-            ("20 kHz current loop", &self.base),
-            ("4 kHz DC-bus loop ticks", &self.slow),
+        for (hz, name, g) in [
+            (self.base_hz, "current loop", &self.base),
+            (self.slow_hz, "DC-bus loop ticks", &self.slow),
         ] {
             writeln!(
                 f,
-                "   {name}: {} ticks, {} overruns, {} missed periods (longest run {})",
-                g.response.count, g.overruns, g.missed_periods, g.max_consecutive_overruns
+                "   {} kHz {name}: {} ticks, {} overruns, {} missed periods (longest run {})",
+                hz / 1000.0,
+                g.response.count,
+                g.overruns,
+                g.missed_periods,
+                g.max_consecutive_overruns
             )?;
             timing_line(f, "wake latency", &g.wake)?;
             timing_line(f, "execution", &g.exec)?;
@@ -315,10 +330,11 @@ impl fmt::Display for Summary {
         }
         writeln!(
             f,
-            "  samples: {} stale, {} lost, {} E2E errors; {} bus errors; {} records dropped; faults: {}",
+            "  samples: {} stale, {} lost, {} E2E errors ({} wrong CRC); {} bus errors; {} records dropped; faults: {}",
             self.stale_samples,
             self.samples_lost,
             self.e2e_errors,
+            self.e2e_wrong_crc,
             self.bus_errors,
             self.records_dropped,
             if self.faults.is_empty() {
@@ -326,6 +342,112 @@ impl fmt::Display for Summary {
             } else {
                 self.faults.join(", ")
             }
+        )
+    }
+}
+
+/// A JSON number, or `null` for NaN and infinities (JSON has neither).
+fn jnum(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v}")
+    } else {
+        "null".to_string()
+    }
+}
+
+/// A JSON string literal.
+fn jstr(s: &str) -> String {
+    let mut out = String::with_capacity(s.len() + 2);
+    out.push('"');
+    for c in s.chars() {
+        match c {
+            '"' => out.push_str("\\\""),
+            '\\' => out.push_str("\\\\"),
+            c if (c as u32) < 0x20 => out.push_str(&format!("\\u{:04x}", c as u32)),
+            c => out.push(c),
+        }
+    }
+    out.push('"');
+    out
+}
+
+fn jstep(s: &Option<StepMetrics>) -> String {
+    match s {
+        Some(m) => format!(
+            "{{\"t_s\":{},\"deviation_v\":{},\"extreme_v\":{},\"settling_s\":{}}}",
+            jnum(m.t_s),
+            jnum(m.deviation_v),
+            jnum(m.extreme_v),
+            m.settling_s.map_or("null".to_string(), jnum)
+        ),
+        None => "null".to_string(),
+    }
+}
+
+fn jtiming(t: &TimingFigures) -> String {
+    format!(
+        "{{\"count\":{},\"min_us\":{},\"mean_us\":{},\"p99_us\":{},\"max_us\":{}}}",
+        t.count,
+        jnum(t.min_us),
+        jnum(t.mean_us),
+        jnum(t.p99_us),
+        jnum(t.max_us)
+    )
+}
+
+fn jgroup(g: &GroupFigures) -> String {
+    format!(
+        "{{\"wake\":{},\"exec\":{},\"response\":{},\"overruns\":{},\"missed_periods\":{},\"max_consecutive_overruns\":{}}}",
+        jtiming(&g.wake),
+        jtiming(&g.exec),
+        jtiming(&g.response),
+        g.overruns,
+        g.missed_periods,
+        g.max_consecutive_overruns
+    )
+}
+
+impl Summary {
+    /// The report as one JSON object (`vscd --json FILE`), for scripts and
+    /// tests: the same figures as the text, keys named as the fields,
+    /// harmonics as `pct_3`, `pct_5`, `pct_7`, `thd_percent` and
+    /// `fundamental_peak`; absent figures are `null`.
+    pub fn to_json(&self) -> String {
+        let harmonics = match &self.harmonics {
+            Some(h) => format!(
+                "{{\"pct_3\":{},\"pct_5\":{},\"pct_7\":{},\"thd_percent\":{},\"fundamental_peak\":{}}}",
+                jnum(h.pct(3)),
+                jnum(h.pct(5)),
+                jnum(h.pct(7)),
+                jnum(h.thd_percent),
+                jnum(h.fundamental_peak)
+            ),
+            None => "null".to_string(),
+        };
+        let window = match self.window_s {
+            Some([a, b]) => format!("[{},{}]", jnum(a), jnum(b)),
+            None => "null".to_string(),
+        };
+        let faults: Vec<String> = self.faults.iter().map(|f| jstr(f)).collect();
+        format!(
+            "{{\"name\":{},\"recorded_s\":{},\"recorded_ticks\":{},\"ticks\":{},\"connect\":{},\"disconnect\":{},\"window_s\":{window},\"harmonics\":{harmonics},\"vo_mean_v\":{},\"base\":{},\"slow\":{},\"stale_samples\":{},\"e2e_errors\":{},\"e2e_wrong_crc\":{},\"samples_lost\":{},\"bus_errors\":{},\"records_dropped\":{},\"faults\":[{}],\"rt\":{}}}",
+            jstr(&self.name),
+            jnum(self.recorded_s),
+            self.recorded_ticks,
+            self.ticks,
+            jstep(&self.connect),
+            jstep(&self.disconnect),
+            self.vo_mean_v.map_or("null".to_string(), jnum),
+            jgroup(&self.base),
+            jgroup(&self.slow),
+            self.stale_samples,
+            self.e2e_errors,
+            self.e2e_wrong_crc,
+            self.samples_lost,
+            self.bus_errors,
+            self.records_dropped,
+            faults.join(","),
+            jstr(&self.rt)
         )
     }
 }
@@ -388,6 +510,7 @@ mod tests {
                 vo_ref_v: 400.0,
                 steps: &steps,
                 rt: "test",
+                voltage_divider: 5,
             },
         );
         let c = s.connect.expect("connect measured");
@@ -402,5 +525,11 @@ mod tests {
         let [a, b] = s.window_s.expect("window");
         assert!((a - 0.6).abs() < 1e-9 && (b - 1.0).abs() < 1e-9, "{a} {b}");
         assert!(s.to_string().contains("%I3 2.00"), "{s}");
+        let j = s.to_json();
+        assert!(j.contains("\"pct_3\":"), "{j}");
+        assert!(j.contains("\"name\":\"t\""), "{j}");
+        assert!(j.contains("\"disconnect\":{\"t_s\":"), "{j}");
+        assert_eq!(jstr("a\"b\\\n"), "\"a\\\"b\\\\\\u000a\"");
+        assert_eq!(jnum(f64::NAN), "null");
     }
 }

@@ -1,10 +1,17 @@
 //! Support code for the vcan smoke tests: which interface to use, opening it
 //! with an error that says what to do when the kernel has no CAN, waiting for a
-//! particular frame, and latency statistics.
+//! particular frame, and latency statistics; plus the readers the rig
+//! checkers (`rig_checks.rs`) use on the files a two-process run leaves:
+//! [`candump`] logs, [`dbc`]-driven decoding and [`record`] CSVs. Those need
+//! no vcan and are unit-tested by the normal `cargo test`.
 //!
 //! Invariant: nothing here ever turns "no vcan" into success. Opening a socket
 //! on a kernel without CAN is an error ([`VcanError::Open`]) whose message
 //! names the interface, the OS error and the harness that provides vcan.
+
+pub mod candump;
+pub mod dbc;
+pub mod record;
 
 use std::time::{Duration, Instant};
 

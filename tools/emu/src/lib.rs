@@ -55,11 +55,19 @@
 //! `overvoltage_trip` acts for now (PWM off, state `fault`, until a command
 //! with `fault = none`). A `DaemonStatus` in state `shutdown` stops [`Emulator::run`].
 //!
+//! # Load sequence
+//!
+//! [`sequence`] plays timed `EmuCommand`s (the paper's load connection and
+//! disconnection) into the emulator's receive stream by its own sample
+//! count, so a sequence needs no rig on the bus and is deterministic in
+//! lockstep (`vsc-emu --sequence`, `vscd --emulate`).
+//!
 //! # Real-time path
 //!
 //! [`Emulator::run`] allocates nothing, takes no lock and logs nothing: the
 //! plant step, encode/decode and the bus calls are allocation-free.
 
+pub mod sequence;
 pub mod testing;
 
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -4,7 +4,11 @@
 //! runs until SIGINT/SIGTERM (or a `DaemonStatus` in state shutdown) and
 //! prints its counters. `--config` takes the same TOML as
 //! `config/example*.toml`; only `[plant]` (and `[scenario].vo_init_v` as the
-//! initial bus voltage) are used.
+//! initial bus voltage) are used, plus, with `--sequence`, the `[daemon]`
+//! table's sequence (`vo_init_v`, `load_ohm`, `connect_s`, `disconnect_s`,
+//! run length `duration_s` or the sequence's end), which the stage then plays
+//! by its own period count (`vsc_emu::sequence`): deterministic in lockstep,
+//! and on the same sample axis `vscd --stage-sequence` measures the steps on.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -13,6 +17,7 @@ use std::sync::atomic::AtomicBool;
 use anyhow::{Context, Result};
 use clap::{Parser, ValueEnum};
 use vsc_bus::{SocketCanBus, SocketCanOptions};
+use vsc_emu::sequence::{Sequencer, StageSide, paper_sequence};
 use vsc_emu::{EmuClock, EmuConfig, Emulator};
 use vsc_plant::{Load, PlantParams};
 use vsc_proto::{CanBase, MsgKind};
@@ -51,9 +56,14 @@ struct Cli {
     /// StageStatus period [ms] (0 = off).
     #[arg(long, default_value_t = 10.0)]
     status_period_ms: f64,
-    /// Stop after this much plant time [s] (default: run until signalled).
+    /// Stop after this much plant time [s] (default: run until signalled,
+    /// or with --sequence the sequence's run length).
     #[arg(long)]
     duration_s: Option<f64>,
+    /// Play the config's [daemon] load sequence by the stage's own period
+    /// count (needs --config).
+    #[arg(long, requires = "config")]
+    sequence: bool,
 }
 
 fn parse_u16(s: &str) -> Result<u16, String> {
@@ -82,6 +92,16 @@ fn main() -> Result<()> {
         }
         None => (PlantParams::table1(), None),
     };
+    // The [daemon] table, with the sequence and its initial bus voltage.
+    let daemon = match (&cli.config, cli.sequence) {
+        (Some(p), true) => Some(
+            vsc_config::daemon::load_daemon_file(p)
+                .with_context(|| format!("loading the [daemon] sequence of {}", p.display()))?
+                .daemon,
+        ),
+        _ => None,
+    };
+    let vo0_cfg = daemon.as_ref().map(|d| d.vo_init_v).or(vo0_cfg);
     let mut cfg = EmuConfig::new(plant);
     if let Some(v) = cli.vo0.or(vo0_cfg) {
         cfg.vo0_v = v;
@@ -122,12 +142,43 @@ fn main() -> Result<()> {
         emu.sampling_period_ns(),
         bus.stats().rcvbuf_bytes
     );
-    if let Some(d) = cli.duration_s {
-        anyhow::ensure!(d.is_finite() && d > 0.0, "--duration-s must be > 0");
-        let periods = (d * 1e9 / emu.sampling_period_ns() as f64).round() as u64;
-        emu.run_periods(&mut bus, &stop, periods)?;
+    let duration = cli
+        .duration_s
+        .or(daemon.as_ref().map(|d| d.emulate_duration_s()));
+    let periods = match duration {
+        Some(d) => {
+            anyhow::ensure!(d.is_finite() && d > 0.0, "--duration-s must be > 0");
+            (d * 1e9 / emu.sampling_period_ns() as f64).round() as u64
+        }
+        None => u64::MAX,
+    };
+    let mut applied = None;
+    if let Some(d) = &daemon {
+        let dt = plant.sampling_period_s();
+        // The run length is `periods` here; the sequencer's own end flag
+        // (the daemon's stop under `vscd --emulate`) is not needed.
+        let seq = Sequencer::new(
+            paper_sequence(d.load_ohm, d.connect_s, d.disconnect_s),
+            dt,
+            f64::INFINITY,
+            Arc::new(AtomicBool::new(false)),
+        );
+        applied = Some(seq.applied());
+        let mut side = StageSide::new(bus, cfg.base, seq);
+        emu.run_periods(&mut side, &stop, periods)?;
+        bus = side.into_inner();
     } else {
-        emu.run(&mut bus, &stop)?;
+        emu.run_periods(&mut bus, &stop, periods)?;
+    }
+    if let Some(a) = applied {
+        let at: Vec<String> = a
+            .iter()
+            .map(|s| match s.load(std::sync::atomic::Ordering::Relaxed) {
+                u64::MAX => "-".to_owned(),
+                n => n.to_string(),
+            })
+            .collect();
+        println!("vsc-emu: sequence steps at samples {}", at.join(", "));
     }
     let s = emu.stats();
     println!(

@@ -243,6 +243,15 @@ impl Grid {
 
     #[inline(always)]
     fn v_ahead_with(&self, half: &[Cx; N], full: &[Cx; N]) -> (f64, f64) {
+        if self.n == 1 {
+            // A pure sinusoid: the loop below for k = 0 (weight 1), written
+            // out so the common case skips the loop's bookkeeping; `0.0 +`
+            // keeps the sum's rounding (and sign of zero) the loop's.
+            let (z, h, f) = (self.z[0], half[0], full[0]);
+            let mid = 0.0 + self.weight[0] * (z.re * h.re - z.im * h.im);
+            let end = 0.0 + self.weight[0] * (z.re * f.re - z.im * f.im);
+            return (self.amp * mid, self.amp * end);
+        }
         let (mut mid, mut end) = (0.0, 0.0);
         for k in 0..self.n {
             let z = self.z[k];
@@ -258,8 +267,12 @@ impl Grid {
     #[inline(always)]
     pub(crate) fn advance_cached(&mut self, h: f64) {
         let slot = &self.slots[self.active];
-        for k in 0..self.n {
-            self.z[k] = self.z[k].mul(slot.full[k]);
+        if self.n == 1 {
+            self.z[0] = self.z[0].mul(slot.full[0]);
+        } else {
+            for k in 0..self.n {
+                self.z[k] = self.z[k].mul(slot.full[k]);
+            }
         }
         self.advance_theta(h);
     }

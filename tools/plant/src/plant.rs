@@ -25,7 +25,9 @@
 //!
 //! Integration: classical RK4 on `(i_s, v_o)` plus the three energy
 //! integrals (`int v_s i_s`, `int Rs i_s^2`, `int v_o i_load`), so the energy
-//! balance holds to the integrator's truncation error. Substeps never cross
+//! balance holds to the integrator's truncation error (the integrals can be
+//! switched off, [`Plant::set_energy_accounting`], for callers that do not
+//! report energy; the state trajectory is the same). Substeps never cross
 //! a switching instant, an event or a commutation; their length is at most
 //! `max_substep_s` and at most 0.1 of the shortest time constant of the
 //! circuit (`Ls/Rs`, `sqrt(Ls Co)`, `R_load Co`).
@@ -140,6 +142,26 @@ pub struct Plant {
     tau: f64,
     schedule: Vec<(f64, Event)>,
     next_event: usize,
+    /// Whether the three energy integrals are maintained (see
+    /// [`Plant::set_energy_accounting`]).
+    energy: bool,
+    /// The constants of [`Plant::rk4_linear`] that depend on neither the
+    /// bridge nor the state, for `h = Ts` and the present linear load.
+    lin_ts: LinTs,
+}
+
+/// `J` entries `a = Rs/Ls`, `d = g/Co` and their multiples by `Ts/2`, `Ts`,
+/// with `Ts/6`, as [`Plant::rk4_linear`] computes them for `h = Ts` (same
+/// operations, so the same values).
+#[derive(Clone, Copy, Debug)]
+struct LinTs {
+    a: f64,
+    d: f64,
+    ha: f64,
+    hd: f64,
+    fa: f64,
+    fd: f64,
+    h6: f64,
 }
 
 impl Plant {
@@ -181,6 +203,16 @@ impl Plant {
             tau: 0.0,
             schedule: schedule.entries().to_vec(),
             next_event: 0,
+            energy: true,
+            lin_ts: LinTs {
+                a: 0.0,
+                d: 0.0,
+                ha: 0.0,
+                hd: 0.0,
+                fa: 0.0,
+                fd: 0.0,
+                h6: 0.0,
+            },
         };
         plant.update_h_max();
         plant.apply_due();
@@ -204,6 +236,7 @@ impl Plant {
     }
 
     /// The measurements at the present instant (what the ADCs would read).
+    #[inline]
     pub fn sample(&self) -> Samples {
         Samples {
             v_s: self.vs,
@@ -239,6 +272,23 @@ impl Plant {
         }
     }
 
+    /// Switches the energy integrals (`grid_j`, `resistive_j`, `load_j` of
+    /// [`PlantState::energy`]) on or off; on after [`Plant::new`].
+    ///
+    /// Off, they hold their values while the state moves on (the stored
+    /// energies `inductor_j`, `capacitor_j` stay current), so the balance no
+    /// longer closes; `i_s` and `v_o` are the same either way, bit for bit
+    /// (the integrals never feed back into the state). For callers that do
+    /// not report energy: it saves a third of the averaged model's step.
+    pub fn set_energy_accounting(&mut self, on: bool) {
+        self.energy = on;
+    }
+
+    /// Whether the energy integrals are maintained.
+    pub fn energy_accounting(&self) -> bool {
+        self.energy
+    }
+
     /// Applies a command now (the emulator's immediate commands); the
     /// event is validated first and the plant is unchanged on error.
     pub fn apply(&mut self, ev: Event) -> Result<(), PlantError> {
@@ -260,6 +310,7 @@ impl Plant {
     /// rectifier. Scheduled events due inside the step are applied at their
     /// exact time. A `dt` that is not finite and positive, or shorter than
     /// the 1e-9-of-a-sampling-period time tolerance, does nothing.
+    #[inline]
     pub fn step(&mut self, duty: Duty, dt: f64) {
         if !(dt.is_finite() && dt > 0.0) {
             return;
@@ -269,7 +320,8 @@ impl Plant {
         } else {
             0.0
         };
-        self.apply_due();
+        // The test below only passes with no event pending, when
+        // `apply_due` would have nothing to do; the general path calls it.
         if duty.enable
             && self.params.fidelity == Fidelity::Averaged
             && self.tau == 0.0
@@ -280,13 +332,21 @@ impl Plant {
             // The averaged model's whole step is one segment and, with no
             // event pending and h_max >= Ts, one RK4 substep: exactly what
             // the loop below does in this case, without its bookkeeping.
-            self.substep_q(self.ts, m);
+            self.substep_q_ts(m);
             self.half_periods += 1;
             return;
         }
+        self.step_general(duty.enable, m, dt);
+    }
+
+    /// [`Plant::step`] in general: segments, substeps, events. Kept out of
+    /// line so the averaged fast path inlines into the caller's loop.
+    #[inline(never)]
+    fn step_general(&mut self, enable: bool, m: f64, dt: f64) {
+        self.apply_due();
         let mut left = dt;
         while left > self.eps_t {
-            let (bridge, seg_end) = self.segment(duty.enable, m);
+            let (bridge, seg_end) = self.segment(enable, m);
             let mut h = seg_end - self.tau;
             let mut end_tau = seg_end;
             if h > left {
@@ -375,6 +435,21 @@ impl Plant {
         }
         tc = tc.min(self.load.min_incremental_ohm() * p.co_f);
         self.inv_h_max = 1.0 / p.max_substep_s.min(STIFFNESS_FRACTION * tc);
+        let g = match self.load_model {
+            LoadModel::Conductance(g) => g,
+            LoadModel::Open | LoadModel::ConstantPower { .. } => 0.0,
+        };
+        let (h, hh) = (self.ts, 0.5 * self.ts);
+        let (a, d) = (self.rs * self.inv_ls, g * self.inv_co);
+        self.lin_ts = LinTs {
+            a,
+            d,
+            ha: hh * a,
+            hd: hh * d,
+            fa: h * a,
+            fd: h * d,
+            h6: h * (1.0 / 6.0),
+        };
     }
 
     /// Integrates one segment of constant bridge configuration.
@@ -399,6 +474,47 @@ impl Plant {
         self.grid.prepare(h);
         let (vs1, vs2) = self.grid.v_ahead_cached();
         self.x = self.rk4(h, q, self.vs, vs1, vs2);
+        self.grid.advance_cached(h);
+        self.vs = vs2;
+    }
+
+    /// [`Plant::substep_q`] for `h = Ts` with the constants of
+    /// [`LinTs`] (a linear load; the constant-power one takes the general
+    /// RK4 as before).
+    #[inline(always)]
+    fn substep_q_ts(&mut self, q: f64) {
+        let h = self.ts;
+        self.grid.prepare(h);
+        let (vs1, vs2) = self.grid.v_ahead_cached();
+        self.x = match self.load_model {
+            LoadModel::Open | LoadModel::Conductance(_) => {
+                let l = self.lin_ts;
+                let (b, c) = (q * self.inv_ls, q * self.inv_co);
+                let hh = 0.5 * h;
+                let k = [
+                    l.a,
+                    b,
+                    c,
+                    l.d,
+                    l.ha,
+                    hh * b,
+                    hh * c,
+                    l.hd,
+                    l.fa,
+                    h * b,
+                    h * c,
+                    l.fd,
+                ];
+                let g = match self.load_model {
+                    LoadModel::Conductance(g) => g,
+                    _ => 0.0,
+                };
+                self.rk4_linear_with(h, l.h6, g, k, self.vs, vs1, vs2)
+            }
+            LoadModel::ConstantPower { .. } => {
+                self.without_energy(self.rk4_general(h, q, self.vs, vs1, vs2))
+            }
+        };
         self.grid.advance_cached(h);
         self.vs = vs2;
     }
@@ -527,7 +643,24 @@ impl Plant {
         match self.load_model {
             LoadModel::Open => self.rk4_linear(h, q, 0.0, vs0, vs1, vs2),
             LoadModel::Conductance(g) => self.rk4_linear(h, q, g, vs0, vs1, vs2),
-            LoadModel::ConstantPower { .. } => self.rk4_general(h, q, vs0, vs1, vs2),
+            LoadModel::ConstantPower { .. } => {
+                self.without_energy(self.rk4_general(h, q, vs0, vs1, vs2))
+            }
+        }
+    }
+
+    /// `x` with the energy integrals of `self.x` when accounting is off.
+    #[inline(always)]
+    fn without_energy(&self, x: X) -> X {
+        if self.energy {
+            x
+        } else {
+            X {
+                eg: self.x.eg,
+                er: self.x.er,
+                el: self.x.el,
+                ..x
+            }
         }
     }
 
@@ -545,10 +678,31 @@ impl Plant {
         let (rs, inv_ls, inv_co) = (self.rs, self.inv_ls, self.inv_co);
         // J = [[-a, -b], [c, -d]].
         let (a, b, c, d) = (rs * inv_ls, q * inv_ls, q * inv_co, g * inv_co);
-        let x = self.x;
         let hh = 0.5 * h;
         let (ha, hb, hc, hd) = (hh * a, hh * b, hh * c, hh * d);
         let (fa, fb, fc, fd) = (h * a, h * b, h * c, h * d);
+        let k = [a, b, c, d, ha, hb, hc, hd, fa, fb, fc, fd];
+        self.rk4_linear_with(h, h * (1.0 / 6.0), g, k, vs0, vs1, vs2)
+    }
+
+    /// The body of [`Plant::rk4_linear`] given its constants `k = [a, b, c,
+    /// d, ha, hb, hc, hd, fa, fb, fc, fd]` and `h6 = h / 6`.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn rk4_linear_with(
+        &self,
+        h: f64,
+        h6: f64,
+        g: f64,
+        k: [f64; 12],
+        vs0: f64,
+        vs1: f64,
+        vs2: f64,
+    ) -> X {
+        let (rs, inv_ls) = (self.rs, self.inv_ls);
+        let [a, b, c, d, ha, hb, hc, hd, fa, fb, fc, fd] = k;
+        let x = self.x;
+        let hh = 0.5 * h;
         let ji = -(a * x.i) - b * x.v;
         let jv = c * x.i - d * x.v;
         let (u0, u1, u2) = (vs0 * inv_ls, vs1 * inv_ls, vs2 * inv_ls);
@@ -565,14 +719,18 @@ impl Plant {
             (u2 + ji) - (fa * k3.0 + fb * k3.1),
             jv + (fc * k3.0 - fd * k3.1),
         );
+        let i = x.i + h6 * (k1.0 + 2.0 * (k2.0 + k3.0) + k4.0);
+        let v = x.v + h6 * (k1.1 + 2.0 * (k2.1 + k3.1) + k4.1);
+        if !self.energy {
+            return X { i, v, ..x };
+        }
         // Stage states, for the energy integrands v_s i, Rs i^2, g v^2.
         let (i2, v2) = (x.i + hh * k1.0, x.v + hh * k1.1);
         let (i3, v3) = (x.i + hh * k2.0, x.v + hh * k2.1);
         let (i4, v4) = (x.i + h * k3.0, x.v + h * k3.1);
-        let h6 = h * (1.0 / 6.0);
         X {
-            i: x.i + h6 * (k1.0 + 2.0 * (k2.0 + k3.0) + k4.0),
-            v: x.v + h6 * (k1.1 + 2.0 * (k2.1 + k3.1) + k4.1),
+            i,
+            v,
             eg: x.eg + h6 * (vs0 * x.i + 2.0 * vs1 * (i2 + i3) + vs2 * i4),
             er: x.er + h6 * rs * (x.i * x.i + 2.0 * (i2 * i2 + i3 * i3) + i4 * i4),
             el: x.el + h6 * g * (x.v * x.v + 2.0 * (v2 * v2 + v3 * v3) + v4 * v4),
@@ -625,11 +783,11 @@ impl Plant {
         let k3 = f(x.v + hh * k2.0);
         let k4 = f(x.v + h * k3.0);
         let h6 = h * (1.0 / 6.0);
-        X {
+        self.without_energy(X {
             i: 0.0,
             v: x.v + h6 * (k1.0 + 2.0 * (k2.0 + k3.0) + k4.0),
             el: x.el + h6 * (k1.1 + 2.0 * (k2.1 + k3.1) + k4.1),
             ..x
-        }
+        })
     }
 }

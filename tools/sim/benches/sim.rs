@@ -1,11 +1,13 @@
 //! Benchmarks of the simulation: design example 2 (`config/example2.toml`,
-//! 2.4 s simulated) with the switched and the averaged plant model, and the
-//! plant's step alone.
+//! 2.4 s simulated, and the same scenario run on to 20 s) with the switched
+//! and the averaged plant model, and the plant's step and the PLL alone.
 //!
 //! Targets (README): >= 20x real time switched, >= 1000x averaged, on one
 //! core. Each simulation bench prints its realtime factor, simulated seconds
 //! over the median wall time of one whole run (construction, stepping and
-//! the report's metrics), next to criterion's own figures.
+//! the report's metrics), next to criterion's own figures. The 20 s runs
+//! amortise the per-run fixed costs (controller design, the diode start-up
+//! before PWM, the report's FFTs), as a long simulation does.
 
 use std::hint::black_box;
 use std::path::Path;
@@ -44,12 +46,32 @@ fn median(mut xs: Vec<f64>) -> f64 {
 
 fn simulation(c: &mut Criterion) {
     let cases = [
-        ("sim_switched_example2", ModelKind::Switched, false),
-        ("sim_averaged_example2", ModelKind::Averaged, false),
-        ("sim_averaged_example2_recorded", ModelKind::Averaged, true),
+        ("sim_switched_example2", ModelKind::Switched, false, None),
+        ("sim_averaged_example2", ModelKind::Averaged, false, None),
+        (
+            "sim_averaged_example2_recorded",
+            ModelKind::Averaged,
+            true,
+            None,
+        ),
+        (
+            "sim_switched_example2_20s",
+            ModelKind::Switched,
+            false,
+            Some(20.0),
+        ),
+        (
+            "sim_averaged_example2_20s",
+            ModelKind::Averaged,
+            false,
+            Some(20.0),
+        ),
     ];
-    for (name, model, record) in cases {
-        let cfg = example2(model);
+    for (name, model, record, duration) in cases {
+        let mut cfg = example2(model);
+        if let (Some(d), Some(sc)) = (duration, cfg.scenario.as_mut()) {
+            sc.duration_s = d;
+        }
         let opts = RunOptions {
             record_waveforms: record,
         };
@@ -73,16 +95,22 @@ fn simulation(c: &mut Criterion) {
         if per_run.is_empty() {
             continue; // filtered out
         }
+        // The fastest stepping loop too: on a shared machine the median
+        // carries the other load, the minimum is the code's own cost.
+        let best_loop = loop_only.iter().copied().fold(f64::INFINITY, f64::min);
         let med = median(per_run);
         let med_loop = median(loop_only);
         println!(
             "{name}: {simulated} s simulated, median {:.3} ms per run: {:.0}x real time \
-             ({:.1} ns per period); stepping loop alone {:.0}x ({:.1} ns per period)",
+             ({:.1} ns per period); stepping loop alone {:.0}x ({:.1} ns per period), \
+             fastest {:.0}x ({:.1} ns per period)",
             med * 1e3,
             simulated / med,
             med / periods * 1e9,
             simulated / med_loop,
-            med_loop / periods * 1e9
+            med_loop / periods * 1e9,
+            simulated / best_loop,
+            best_loop / periods * 1e9
         );
     }
 }

@@ -19,4 +19,4 @@ pub mod runner;
 pub mod scenarios;
 
 pub use metrics::{Harmonics, StepMetrics};
-pub use runner::{SimError, SimReport, Waveforms, run};
+pub use runner::{RunOptions, SimError, SimReport, Waveforms, run, run_with};

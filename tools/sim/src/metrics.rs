@@ -17,18 +17,124 @@ use rustfft::num_complex::Complex;
 use serde::Serialize;
 
 /// Trailing moving average over `window` samples (shorter at the start).
+///
+/// Once the window is full the sum is scaled by `1 / window` (one rounding
+/// more than dividing, a relative 1.1e-16 at most, instead of a division per
+/// sample).
 pub fn moving_average(x: &[f64], window: usize) -> Vec<f64> {
     let w = window.max(1);
     let mut out = Vec::with_capacity(x.len());
     let mut acc = 0.0;
-    for (i, &v) in x.iter().enumerate() {
+    let (head, tail) = x.split_at(w.min(x.len()));
+    for (i, &v) in head.iter().enumerate() {
         acc += v;
-        if i >= w {
-            acc -= x[i - w];
-        }
-        out.push(acc / (i + 1).min(w) as f64);
+        out.push(acc / (i + 1) as f64);
+    }
+    let inv_w = 1.0 / w as f64;
+    for (&v, &old) in tail.iter().zip(x) {
+        acc += v;
+        acc -= old;
+        out.push(acc * inv_w);
     }
     out
+}
+
+/// [`moving_average`] one sample at a time, keeping the last `window`
+/// samples: the same sums in the same order, so the same values bit for bit
+/// (tested). For runs that do not keep the whole waveform.
+#[derive(Clone, Debug)]
+pub struct MovingAverage {
+    ring: Vec<f64>,
+    next: usize,
+    count: usize,
+    acc: f64,
+    inv_w: f64,
+}
+
+impl MovingAverage {
+    /// An empty average over `window` samples (at least 1).
+    pub fn new(window: usize) -> Self {
+        let w = window.max(1);
+        MovingAverage {
+            ring: vec![0.0; w],
+            next: 0,
+            count: 0,
+            acc: 0.0,
+            inv_w: 1.0 / w as f64,
+        }
+    }
+
+    /// Takes the next sample and returns the average up to it.
+    #[inline]
+    pub fn push(&mut self, v: f64) -> f64 {
+        let w = self.ring.len();
+        self.acc += v;
+        let slot = &mut self.ring[self.next];
+        let out = if self.count < w {
+            self.count += 1;
+            self.acc / self.count as f64
+        } else {
+            self.acc -= *slot;
+            self.acc * self.inv_w
+        };
+        *slot = v;
+        self.next = if self.next + 1 == w { 0 } else { self.next + 1 };
+        out
+    }
+}
+
+/// [`step_metrics`] one sample at a time, from the step on: push the
+/// averaged bus voltage of each sample index `from, from + 1, ...`, then
+/// [`StepTracker::finish`] at the end of the interval. The same comparisons
+/// as [`step_metrics`], which is written with it.
+#[derive(Clone, Copy, Debug)]
+pub struct StepTracker {
+    from: usize,
+    vo_ref: f64,
+    band: f64,
+    extreme: f64,
+    last_out: Option<usize>,
+}
+
+impl StepTracker {
+    /// A step at sample index `from` towards `vo_ref`, band `band_fraction`
+    /// of it.
+    pub fn new(from: usize, vo_ref: f64, band_fraction: f64) -> Self {
+        StepTracker {
+            from,
+            vo_ref,
+            band: band_fraction * vo_ref,
+            extreme: 0.0,
+            last_out: None,
+        }
+    }
+
+    /// The average `v` of sample index `i` (pushed in order).
+    #[inline]
+    pub fn push(&mut self, i: usize, v: f64) {
+        let e = v - self.vo_ref;
+        if e.abs() > self.extreme.abs() {
+            self.extreme = e;
+        }
+        if e.abs() > self.band {
+            self.last_out = Some(i);
+        }
+    }
+
+    /// The figures of the interval `[from, to)`, every index of it pushed.
+    pub fn finish(&self, to: usize, dt: f64) -> StepMetrics {
+        let settling_s = match self.last_out {
+            None => Some(0.0),
+            Some(i) if i + 1 >= to => None,
+            Some(i) => Some((i + 1 - self.from) as f64 * dt),
+        };
+        StepMetrics {
+            t_s: self.from as f64 * dt,
+            deviation_v: self.extreme.abs(),
+            extreme_v: self.extreme,
+            settling_s,
+        }
+    }
 }
 
 /// Deviation and settling of the averaged bus voltage after one load step.
@@ -55,29 +161,11 @@ pub fn step_metrics(
     band_fraction: f64,
 ) -> StepMetrics {
     let to = to.min(avg.len());
-    let band = band_fraction * vo_ref;
-    let mut extreme = 0.0_f64;
-    let mut last_out: Option<usize> = None;
+    let mut t = StepTracker::new(from, vo_ref, band_fraction);
     for (i, &v) in avg.iter().enumerate().take(to).skip(from) {
-        let e = v - vo_ref;
-        if e.abs() > extreme.abs() {
-            extreme = e;
-        }
-        if e.abs() > band {
-            last_out = Some(i);
-        }
+        t.push(i, v);
     }
-    let settling_s = match last_out {
-        None => Some(0.0),
-        Some(i) if i + 1 >= to => None,
-        Some(i) => Some((i + 1 - from) as f64 * dt),
-    };
-    StepMetrics {
-        t_s: from as f64 * dt,
-        deviation_v: extreme.abs(),
-        extreme_v: extreme,
-        settling_s,
-    }
+    t.finish(to, dt)
 }
 
 /// Harmonic content of a periodic signal.
@@ -193,6 +281,21 @@ mod tests {
         let a = moving_average(&x, 200);
         for v in &a[200..] {
             assert!((v - 400.0).abs() < 1e-9, "{v}");
+        }
+    }
+
+    #[test]
+    fn online_average_equals_the_batch_one() {
+        // Irregular samples, windows shorter and longer than the series.
+        let x: Vec<f64> = (0..700)
+            .map(|i| 400.0 + 3.0 * (0.37 * i as f64).sin() + 1e-3 * (i % 7) as f64)
+            .collect();
+        for w in [1, 2, 199, 200, 701, 1000] {
+            let batch = moving_average(&x, w);
+            let mut ma = MovingAverage::new(w);
+            for (i, &v) in x.iter().enumerate() {
+                assert_eq!(ma.push(v).to_bits(), batch[i].to_bits(), "w {w}, i {i}");
+            }
         }
     }
 

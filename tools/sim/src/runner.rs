@@ -142,8 +142,8 @@ impl From<&Harmonics> for HarmonicSummary {
 pub struct RunOptions {
     /// Record every waveform at every period ([`Waveforms`] complete, as
     /// [`run`] returns it). When false only the samples the report needs are
-    /// kept internally (the bus voltage over the whole run for the step
-    /// metrics, and v_s, i_s, i_p,ref over the analysis window) and the
+    /// kept internally (v_s, i_s, i_p,ref and v_o over the analysis window;
+    /// the step metrics are taken during the run either way) and the
     /// returned [`Waveforms`] has `dt` set and every series empty. The report
     /// is the same either way, figure for figure (same samples, same
     /// arithmetic); only `wall_s` and `realtime_factor` differ.
@@ -168,6 +168,9 @@ pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Wavefo
     let sc = cfg.scenario.as_ref().ok_or(SimError::NoScenario)?;
     let mut ctl = Controller::new(&cfg.controller)?;
     let mut plant = Plant::new(&cfg.plant, sc.vo_init_v, Load::Open, Schedule::empty())?;
+    // The report has no energy figures; the trajectory is the same without
+    // the plant's energy integrals.
+    plant.set_energy_accounting(false);
     let dt = 1.0 / cfg.controller.f_sample_hz;
     let n = (sc.duration_s / dt).round() as usize;
     let record = opts.record_waveforms;
@@ -197,14 +200,26 @@ pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Wavefo
             v.reserve_exact(n);
         }
     }
-    // The bus voltage is needed over the whole run (step metrics); without
-    // recording, v_s, i_s and i_p,ref only over the window [i0, i1).
-    let mut v_o = Vec::with_capacity(n);
+    // The step metrics are taken as the run goes, on the half-cycle average
+    // of the bus voltage (the same sums and comparisons as
+    // `metrics::moving_average` and `metrics::step_metrics` on the recorded
+    // series); without recording, v_s, i_s, i_p,ref and v_o are kept only
+    // over the window [i0, i1).
+    let half_cycle = (0.5 / (f_grid * dt)).round() as usize;
+    let mut avg = metrics::MovingAverage::new(half_cycle);
+    let mut step: Option<metrics::StepTracker> = None;
+    let mut load_steps = Vec::new();
+    let mut v_o = Vec::new();
+    let mut v_o_avg = Vec::new();
     let mut win_v_s = Vec::new();
     let mut win_i_s = Vec::new();
     let mut win_ip_ref = Vec::new();
-    if !record {
-        for v in [&mut win_v_s, &mut win_i_s, &mut win_ip_ref] {
+    let mut win_v_o = Vec::new();
+    if record {
+        v_o.reserve_exact(n);
+        v_o_avg.reserve_exact(n);
+    } else {
+        for v in [&mut win_v_s, &mut win_i_s, &mut win_ip_ref, &mut win_v_o] {
             v.reserve_exact(i1 - i0);
         }
     }
@@ -230,7 +245,15 @@ pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Wavefo
                 Action::QRefVar(q) => ctl.set_q_ref(q),
                 Action::VoRefV(v) => ctl.set_vo_ref(v),
             }
-            event_idx.push((k, ev, ctl.internals().vo_ref));
+            let vo_ref = ctl.internals().vo_ref;
+            if ev.action.is_load_change() {
+                // Each load step is measured until the next one.
+                if let Some(t) = step.take() {
+                    load_steps.push(t.finish(k, dt));
+                }
+                step = Some(metrics::StepTracker::new(k, vo_ref, 0.005));
+            }
+            event_idx.push((k, ev, vo_ref));
             next_event += 1;
         }
         let s = plant.sample();
@@ -243,8 +266,13 @@ pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Wavefo
         if !st.enabled && st.locked {
             ctl.set_enabled(true);
         }
-        v_o.push(s.v_o);
+        let a = avg.push(s.v_o);
+        if let Some(t) = step.as_mut() {
+            t.push(k, a);
+        }
         if record {
+            v_o.push(s.v_o);
+            v_o_avg.push(a);
             w.t.push(t);
             w.v_s.push(s.v_s);
             w.i_s.push(s.i_s);
@@ -256,26 +284,19 @@ pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Wavefo
             win_v_s.push(s.v_s);
             win_i_s.push(s.i_s);
             win_ip_ref.push(st.ip_ref);
+            win_v_o.push(s.v_o);
         }
         pending = d;
     }
     let wall = start.elapsed().as_secs_f64();
 
-    let half_cycle = (0.5 / (f_grid * dt)).round() as usize;
-    let v_o_avg = metrics::moving_average(&v_o, half_cycle);
-
-    // Load steps: each measured until the next load step.
+    if let Some(t) = step.take() {
+        load_steps.push(t.finish(n, dt));
+    }
     let loads: Vec<_> = event_idx
         .iter()
         .filter(|(_, ev, _)| ev.action.is_load_change())
         .collect();
-    let mut load_steps = Vec::with_capacity(loads.len());
-    for (j, (k, _, vo_ref)) in loads.iter().enumerate() {
-        let end = loads.get(j + 1).map_or(n, |(k2, _, _)| *k2);
-        let mut m = metrics::step_metrics(&v_o_avg, dt, *k, end, *vo_ref, 0.005);
-        m.t_s = *k as f64 * dt;
-        load_steps.push(m);
-    }
     let connect_pos = loads
         .iter()
         .position(|(_, ev, _)| matches!(ev.action, Action::LoadResistor(_) | Action::LoadPower(_)));
@@ -297,7 +318,7 @@ pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Wavefo
             &v_o[i0..i1],
         )
     } else {
-        (&win_v_s[..], &win_i_s[..], &win_ip_ref[..], &v_o[i0..i1])
+        (&win_v_s[..], &win_i_s[..], &win_ip_ref[..], &win_v_o[..])
     };
     let h = metrics::harmonics(win_i_s, cycles);
     let (p, q) = fundamental_powers(win_v_s, win_i_s, &h, cycles);

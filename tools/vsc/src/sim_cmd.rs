@@ -34,7 +34,12 @@ pub fn run(
         }
         cfg.plant.fidelity = fid;
     }
-    let (report, waves) = vsc_sim::run(&cfg)?;
+    // Without files nothing reads the waveforms: skip recording them (the
+    // report is the same).
+    let opts = vsc_sim::RunOptions {
+        record_waveforms: !no_files,
+    };
+    let (report, waves) = vsc_sim::run_with(&cfg, &opts)?;
     let mut files = Vec::new();
     if !no_files {
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;

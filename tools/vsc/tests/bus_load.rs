@@ -52,5 +52,8 @@ fn classic_1m_refuses_20_khz_and_names_the_rate_that_fits() {
     // (0.8 - 200 x 135e-6) / (2 x 135e-6) = 2862.96 Hz.
     let max = field(&out, "max_sampling_rate_hz");
     assert!((max - 2862.96).abs() < 0.01, "max rate {max}");
-    assert!(err.contains("2863 Hz") && err.contains("bus.max_bus_load"), "{err}");
+    assert!(
+        err.contains("2863 Hz") && err.contains("bus.max_bus_load"),
+        "{err}"
+    );
 }

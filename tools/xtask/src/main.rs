@@ -7,11 +7,16 @@
 //! - `cargo xtask vcan`: only the vcan tests;
 //! - `cargo xtask vcan-sh SNIPPET`: run a shell snippet on vcan (dev aid);
 //! - `cargo xtask vcan-provision`: install/fetch what the microVM needs;
-//! - `cargo xtask bench`: the benchmarks whose figures the README quotes.
+//! - `cargo xtask bench`: the benchmarks whose figures the README quotes;
+//! - `cargo xtask bench-rt`: the daemon's wake-up latency against cyclictest
+//!   (see `bench.rs`);
+//! - `cargo xtask bench-vcan`: the sample -> duty round trip over vcan against
+//!   a raw socket echo (natively or in the microVM; see `bench.rs`).
 //!
 //! Every step prints what it runs; the first failure stops the run with a
 //! non-zero exit.
 
+mod bench;
 mod vm;
 
 use std::path::PathBuf;
@@ -104,8 +109,12 @@ fn main() -> Result<()> {
             Ok(())
         }
         Some("bench") => bench(),
+        Some("bench-rt") => bench::bench_rt(&workspace_root(), &args[1..]),
+        Some("bench-vcan") => bench::bench_vcan(&workspace_root(), &args[1..]),
         _ => {
-            eprintln!("usage: cargo xtask <test|ci|vcan|vcan-sh SNIPPET|vcan-provision|bench>");
+            eprintln!(
+                "usage: cargo xtask <test|ci|vcan|vcan-sh SNIPPET|vcan-provision|bench|bench-rt|bench-vcan>"
+            );
             std::process::exit(2)
         }
     }

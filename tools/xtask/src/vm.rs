@@ -352,13 +352,15 @@ fn binary_from_message(msg: &serde_json::Value, bin: &str) -> Option<PathBuf> {
 
 /// The vcan smoke tests: the integration-test executables of `vsc-vcan-tests`
 /// built with `--features vcan`, run single-threaded with output shown (the
-/// round-trip test prints its median), plus [`emu_process_test`]. The
-/// library's unit tests need no vcan and run in the normal `cargo test`.
+/// round-trip test prints its median), plus [`emu_process_test`] and the
+/// two-process rig runs of [`rig_tests`]. The library's unit tests need no
+/// vcan and run in the normal `cargo test`; `rig_checks` holds only the
+/// rig runs' checkers (all ignored) and is run by [`rig_tests`] alone.
 pub fn smoke_tests(opts: &VmOptions) -> Result<Vec<GuestTest>> {
     let bins = build_test_binaries(opts, "vsc-vcan-tests", &["vcan"])?;
     let mut tests: Vec<GuestTest> = bins
         .iter()
-        .filter(|b| b.kind.iter().any(|k| k == "test"))
+        .filter(|b| b.kind.iter().any(|k| k == "test") && b.name != RIG_CHECKS)
         .map(|b| {
             b.to_test(
                 &["--test-threads=1", "--nocapture"],
@@ -376,7 +378,259 @@ pub fn smoke_tests(opts: &VmOptions) -> Result<Vec<GuestTest>> {
         .context("vsc-vcan-tests has no emu_lockstep test")?;
     let emu = build_binary(opts, "vsc-emu", "vsc-emu")?;
     tests.push(emu_process_test(opts, peer, &emu));
+    let checks = bins
+        .iter()
+        .find(|b| b.name == RIG_CHECKS)
+        .with_context(|| format!("vsc-vcan-tests has no {RIG_CHECKS} test"))?;
+    let vscd = build_binary(opts, "vscd", "vscd")?;
+    tests.extend(rig_tests(opts, checks, &emu, &vscd));
     Ok(tests)
+}
+
+/// The test target of `vsc-vcan-tests` with the rig runs' checkers.
+pub const RIG_CHECKS: &str = "rig_checks";
+
+/// Default CAN id base of the wire format (the DBC's ids); `cansend` targets
+/// its Samples id.
+const DEFAULT_BASE: &str = "0x100";
+
+/// Lockstep sequence of the rig tests [s]: the paper's (connect 0.8 s,
+/// disconnect 1.6 s) shortened for TCG, where a lockstep period over vcan
+/// costs 0.3-3 ms. Example 1 settles about 0.22 s after each step, so
+/// connect 0.5 s, disconnect 1.0 s and 0.2 s after it still measure the
+/// paper's figures (24 000 periods).
+const LOCKSTEP_CONNECT_S: f64 = 0.5;
+const LOCKSTEP_DISCONNECT_S: f64 = 1.0;
+const LOCKSTEP_END_S: f64 = 1.2;
+
+/// The frame `cansend` injects at the Samples id: a wrong CRC byte (the
+/// checker verifies that vsc-proto rejects it for its CRC).
+const BAD_CRC_FRAME: &str = "100#DEADBEEFCAFEF00D";
+
+/// The two-process rig runs of the issue, each a shell snippet that starts
+/// the processes, leaves their files in `$VSC_RUN_DIR/<test>/`, and then runs
+/// one ignored checker of `rig_checks` on them (which must report exactly
+/// one test passed, so a renamed checker cannot pass by running nothing):
+///
+/// - `rig_lockstep_example1`, `rig_lockstep_example2`: `vscd --interface
+///   --timing sample --stage-sequence` started first, then `vsc-emu --clock
+///   lockstep --sequence` on the design example with the shortened paper
+///   sequence; checker `lockstep_run_reproduces_tables_2_and_3`;
+/// - `rig_candump_interop`: the same for example 2 with `candump -L`
+///   recording the bus and one `cansend` frame with a bad CRC at the Samples
+///   id; checker `candump_log_decodes_to_what_the_daemon_recorded`;
+/// - `rig_realtime`: `vscd --timing timer` and `vsc-emu --clock realtime` on
+///   `config/vcan_realtime.toml` (2 kHz, 3 s of plant time, no load steps); checker
+///   `realtime_run_holds_400_v`.
+pub fn rig_tests(opts: &VmOptions, checks: &TestBinary, emu: &Path, vscd: &Path) -> Vec<GuestTest> {
+    let lockstep_extra = format!(
+        r#"
+# --- appended by the rig test (tools/xtask/src/vm.rs) ---
+[daemon]
+rig_id = "vcan-lockstep"
+vo_init_v = 325.27
+load_ohm = 166.67
+connect_s = {LOCKSTEP_CONNECT_S:?}
+disconnect_s = {LOCKSTEP_DISCONNECT_S:?}
+status_hz = 0.0
+
+[rt]
+# Lockstep is deterministic whatever the scheduling; SCHED_FIFO would only
+# compete with the emulator for the guest's 2 vCPUs.
+priority = 0
+mlockall = false
+timing = "sample"
+overrun_limit = 0
+
+[bus]
+base_id = {DEFAULT_BASE}
+# 5 s: a TCG stall must not fault a lockstep run.
+can_timeout_periods = 100000
+"#
+    );
+    let lockstep = |name: &str, example: u32, interop: bool| -> GuestTest {
+        let file = opts.root.join(format!("config/example{example}.toml"));
+        let (checker, start_dump, inject, stop_dump) = if interop {
+            (
+                "candump_log_decodes_to_what_the_daemon_recorded",
+                r#"# candump is a third process on 2 vCPUs: a large receive buffer (-r,
+# SO_RCVBUFFORCE as root) rides out its scheduling gaps, -d reports any drop
+# in the log (which the checker would reject), and the log goes to the
+# guest's tmpfs rather than the 9p run directory until the end.
+log="/tmp/vsc-candump-$$.log"
+candump -d -r 16777216 -L "$VSC_VCAN_IF" >"$log" 2>"$d/candump.err" &
+dpid=$!"#
+                    .to_owned(),
+                format!(
+                    r#"# Inject once the run is well under way (64 kB of log, ~1400 frames).
+n=0
+while [ "$(wc -c <"$log")" -lt 65536 ]; do
+	n=$((n + 1)); [ $n -gt 600 ] && fail "candump logged under 64 kB in 60 s"
+	kill -0 $epid 2>/dev/null || fail "vsc-emu ended before the injection"
+	sleep 0.1
+done
+cansend "$VSC_VCAN_IF" {BAD_CRC_FRAME} || fail "cansend failed"
+echo "injected {BAD_CRC_FRAME} with cansend""#
+                ),
+                r#"sleep 0.5
+kill -TERM $dpid
+wait $dpid || true
+dpid=
+mv "$log" "$d/run.log" || fail "moving the candump log"
+echo "candump logged $(wc -l <"$d/run.log") frames"
+cat "$d/candump.err"
+grep DROPCOUNT "$d/run.log" && fail "candump dropped frames""#
+                    .to_owned(),
+            )
+        } else {
+            (
+                "lockstep_run_reproduces_tables_2_and_3",
+                String::new(),
+                String::new(),
+                String::new(),
+            )
+        };
+        let script = format!(
+            r#"d="$VSC_RUN_DIR/{name}"
+mkdir -p "$d"
+cfg="$d/config.toml"
+{{ cat {file}; cat <<'VSC_EOF'
+{lockstep_extra}
+VSC_EOF
+}} >"$cfg" || exit 1
+{prelude}
+{start_dump}
+{start_vscd}
+t0=$(date +%s%N)
+{emu} --interface "$VSC_VCAN_IF" --clock lockstep --config "$cfg" --sequence 	--duration-s {LOCKSTEP_END_S:?} --base {DEFAULT_BASE} --pwm-timeout-ms 5000 >"$d/emu.out" 2>&1 &
+epid=$!
+{inject}
+emu_rc=0
+wait $epid || emu_rc=$?
+t1=$(date +%s%N)
+{stop_vscd}
+{stop_dump}
+cat "$d/emu.out" "$d/vscd.out"
+echo "two-process lockstep run: $(( (t1 - t0) / 1000000 )) ms wall; vsc-emu exit $emu_rc, vscd exit $vrc"
+[ $emu_rc -eq 0 ] && [ $vrc -eq 0 ] || fail "vsc-emu or vscd failed"
+export VSC_CHECK_EXAMPLE={example}
+{run_check}"#,
+            file = sh_quote(file.as_os_str()),
+            prelude = RIG_PRELUDE,
+            start_vscd = start_vscd(vscd, "sample", true),
+            stop_vscd = STOP_VSCD,
+            emu = sh_quote(emu.as_os_str()),
+            run_check = run_check(checks, checker),
+        );
+        rig_test(name, script, checks)
+    };
+    let realtime = {
+        let cfg = opts.root.join("config/vcan_realtime.toml");
+        let script = format!(
+            r#"d="$VSC_RUN_DIR/rig_realtime"
+mkdir -p "$d"
+cfg={cfg}
+{prelude}
+{start_vscd}
+t0=$(date +%s%N)
+# The PWM watchdog at 20 ms (40 periods): the hypervisor stalls the guest for
+# up to ~15 ms, which a real 2 kHz rig would not see. The stage is the
+# "hardware": SCHED_FIFO just below the daemon's 80 where allowed (root in the VM).
+rt=
+chrt -f 1 true 2>/dev/null && rt="chrt -f 70"
+# No load steps: a hypervisor stall of the guest (up to 0.6 s seen under host
+# load) leaves the stage on a stale duty or trips its watchdog, which under
+# load would sag the bus whatever the controller does; without load the bus
+# stays put, so v_o is judged sample by sample.
+$rt {emu} --interface "$VSC_VCAN_IF" --clock realtime --config "$cfg" --duration-s 3.0 	--base {DEFAULT_BASE} --pwm-timeout-ms 20 >"$d/emu.out" 2>&1 &
+epid=$!
+emu_rc=0
+wait $epid || emu_rc=$?
+t1=$(date +%s%N)
+{stop_vscd}
+cat "$d/emu.out" "$d/vscd.out"
+echo "two-process realtime run: $(( (t1 - t0) / 1000000 )) ms wall; vsc-emu exit $emu_rc, vscd exit $vrc"
+[ $emu_rc -eq 0 ] && [ $vrc -eq 0 ] || fail "vsc-emu or vscd failed"
+{run_check}"#,
+            cfg = sh_quote(cfg.as_os_str()),
+            prelude = RIG_PRELUDE,
+            start_vscd = start_vscd(vscd, "timer", false),
+            stop_vscd = STOP_VSCD,
+            emu = sh_quote(emu.as_os_str()),
+            run_check = run_check(checks, "realtime_run_holds_400_v"),
+        );
+        rig_test("rig_realtime", script, checks)
+    };
+    vec![
+        lockstep("rig_lockstep_example1", 1, false),
+        lockstep("rig_lockstep_example2", 2, false),
+        lockstep("rig_candump_interop", 2, true),
+        realtime,
+    ]
+}
+
+/// A rig snippet as a test run in the checkers' package directory.
+fn rig_test(name: &str, script: String, checks: &TestBinary) -> GuestTest {
+    GuestTest::shell(name, script, Duration::from_secs(170))
+        .with_env("CARGO_MANIFEST_DIR", &checks.manifest_dir)
+        .with_env("RUST_BACKTRACE", "1")
+        .in_dir(&checks.manifest_dir)
+}
+
+/// `fail MESSAGE`: stops the processes this snippet started (by PID) and exits 1.
+const RIG_PRELUDE: &str = r#"vpid= epid= dpid=
+fail() {
+	echo "FAIL: $*"
+	for p in $epid $vpid $dpid; do kill -TERM "$p" 2>/dev/null; done
+	for f in "$d"/*.out "$d"/*.err; do [ -f "$f" ] && { echo "--- $f"; tail -n 40 "$f"; }; done
+	exit 1
+}"#;
+
+/// Starts vscd on the interface and waits until it has reported its RT
+/// set-up (its socket is bound then), so it sees the stage's first sample.
+fn start_vscd(vscd: &Path, timing: &str, stage_sequence: bool) -> String {
+    format!(
+        r#"{vscd} --interface "$VSC_VCAN_IF" "$cfg" --timing {timing} {seq} 	--record "$d/record.csv" --json "$d/summary.json" -q >"$d/vscd.out" 2>"$d/vscd.err" &
+vpid=$!
+n=0
+while [ ! -s "$d/vscd.err" ]; do
+	kill -0 $vpid 2>/dev/null || fail "vscd exited at start"
+	n=$((n + 1)); [ $n -gt 600 ] && fail "vscd did not start within 60 s"
+	sleep 0.1
+done
+sleep 0.2
+kill -0 $vpid 2>/dev/null || fail "vscd exited at start"
+cat "$d/vscd.err""#,
+        vscd = sh_quote(vscd.as_os_str()),
+        seq = if stage_sequence {
+            "--stage-sequence"
+        } else {
+            ""
+        },
+    )
+}
+
+/// SIGTERM to vscd (it prints its summary and writes its files at exit).
+const STOP_VSCD: &str = r#"kill -TERM $vpid
+vrc=0
+wait $vpid || vrc=$?
+vpid="#;
+
+/// Runs one ignored checker and insists that exactly it ran and passed.
+fn run_check(checks: &TestBinary, name: &str) -> String {
+    format!(
+        r#"export VSC_CHECK_CONFIG="$cfg" VSC_CHECK_JSON="$d/summary.json" VSC_CHECK_RECORD="$d/record.csv"
+export VSC_CHECK_EMU_OUT="$d/emu.out" VSC_CHECK_LOG="$d/run.log" VSC_CHECK_BAD_FRAME={bad}
+c0=$(date +%s%N)
+crc=0
+{bin} --ignored --exact {name} --nocapture >"$d/check.out" 2>&1 || crc=$?
+cat "$d/check.out"
+echo "checker {name}: exit $crc in $(( ($(date +%s%N) - c0) / 1000000 )) ms"
+[ $crc -eq 0 ] || exit 1
+grep -q "test result: ok. 1 passed" "$d/check.out" || fail "checker {name} did not run""#,
+        bin = sh_quote(checks.path.as_os_str()),
+        bad = BAD_CRC_FRAME,
+    )
 }
 
 /// Two processes on vcan: the `vsc-emu` binary in lockstep (example 2,
