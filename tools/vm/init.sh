@@ -2,12 +2,15 @@
 # /init of the vcan microVM (packed into the initramfs by `cargo xtask vcan`,
 # see tools/xtask/src/vm.rs). Runs as PID 1 from a busybox-static initramfs:
 #   1. insmod the CAN and 9p modules listed in /modules/order (dependency order),
-#   2. mount the host root read-only (9p tag "host") and the per-run output
-#      directory writable (9p tag "out") over its own path inside the host root,
+#   2. mount the host root read-only (9p tag "host"), fresh tmpfs over /tmp,
+#      /run and /var/tmp, the workspace read-only again at its own path (9p tag
+#      "ws": it may live under /tmp) and the per-run output directory writable
+#      (9p tag "out") over its own path inside the workspace,
 #   3. chroot into the host root and run "$run/guest-run.sh $run",
 #   4. power off. Every failure prints "VSC-VM: FATAL ..." and powers off, so the
 #      host harness sees the reason on the console instead of a hang.
-# The run directory comes from vsc_run= on the kernel command line.
+# The run directory and the workspace come from vsc_run= and vsc_ws= on the
+# kernel command line.
 
 /bin/busybox mkdir -p /bin /dev /proc /sys /host
 /bin/busybox --install -s /bin
@@ -34,19 +37,20 @@ while read -r m; do
 done </modules/order
 
 run=""
+ws=""
 for arg in $(cat /proc/cmdline); do
 	case "$arg" in
 	vsc_run=*) run="${arg#vsc_run=}" ;;
+	vsc_ws=*) ws="${arg#vsc_ws=}" ;;
 	esac
 done
 [ -n "$run" ] || fatal "no vsc_run= on the kernel command line"
+[ -n "$ws" ] || fatal "no vsc_ws= on the kernel command line"
 
 # cache=loose on the read-only root: the host does not change the binaries
 # while the guest runs, and uncached 9p makes every exec and page fault a round trip.
 mount -t 9p -o trans=virtio,version=9p2000.L,ro,cache=loose,msize=262144 host /host ||
 	fatal "mounting the host root (9p tag host) failed"
-mount -t 9p -o trans=virtio,version=9p2000.L,msize=262144 out "/host$run" ||
-	fatal "mounting the output share (9p tag out) on $run failed"
 
 mount -t proc proc /host/proc || fatal "mount /proc in chroot"
 mount -t sysfs sysfs /host/sys || fatal "mount /sys in chroot"
@@ -59,6 +63,13 @@ mount -t tmpfs tmpfs /host/dev/shm
 for d in /tmp /run /var/tmp; do
 	[ -d "/host$d" ] && mount -t tmpfs tmpfs "/host$d"
 done
+# The workspace on top, at its own path (it may live under one of those), and
+# the writable run directory inside it.
+[ -d "/host$ws" ] || mkdir -p "/host$ws" || fatal "creating $ws"
+mount -t 9p -o trans=virtio,version=9p2000.L,ro,cache=loose,msize=262144 ws "/host$ws" ||
+	fatal "mounting the workspace (9p tag ws) on $ws failed"
+mount -t 9p -o trans=virtio,version=9p2000.L,msize=262144 out "/host$run" ||
+	fatal "mounting the output share (9p tag out) on $run failed"
 
 say "booted"
 chroot /host /usr/bin/env -i \

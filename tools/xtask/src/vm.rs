@@ -693,7 +693,7 @@ pub fn run_vcan_tests(opts: &VmOptions, tests: &[GuestTest]) -> Result<RunReport
         for t in tests {
             let cwd = t.cwd.as_deref().unwrap_or(&opts.root);
             ensure!(
-                !hidden_in_guest(cwd),
+                cwd.starts_with(&opts.root) || !hidden_in_guest(cwd),
                 "test {:?} runs in {}, which the guest covers with a tmpfs",
                 t.name,
                 cwd.display()
@@ -727,7 +727,8 @@ pub fn run_vcan_tests(opts: &VmOptions, tests: &[GuestTest]) -> Result<RunReport
 }
 
 /// Host directories the guest mounts a fresh tmpfs over (the shared root is
-/// read-only); host files below them are invisible to guest tests.
+/// read-only); host files below them are invisible to guest tests, except
+/// the workspace, which the guest mounts again on top (9p tag `ws`).
 const GUEST_TMPFS: &[&str] = &["/tmp", "/run", "/var/tmp"];
 
 fn hidden_in_guest(p: &Path) -> bool {
@@ -870,8 +871,9 @@ fn boot_and_run(
         .arg(&initrd)
         .arg("-append")
         .arg(format!(
-            "console=ttyS0 panic=-1 quiet vsc_run={}",
-            run.display()
+            "console=ttyS0 panic=-1 quiet vsc_run={} vsc_ws={}",
+            run.display(),
+            opts.root.display()
         ))
         // multidevs=remap: the host root spans several filesystems (/proc and
         // /sys both have inode 1); without it their 9p file IDs collide and the
@@ -880,6 +882,14 @@ fn boot_and_run(
             "-virtfs",
             "local,path=/,mount_tag=host,security_model=none,readonly=on,multidevs=remap",
         ])
+        // The workspace again, on its own tag: the guest mounts tmpfs over
+        // /tmp, /run and /var/tmp (GUEST_TMPFS), and a clone that lives there
+        // (CI may clone anywhere) must stay visible at the same path.
+        .arg("-virtfs")
+        .arg(format!(
+            "local,path={},mount_tag=ws,security_model=none,readonly=on,multidevs=remap",
+            opts.root.display()
+        ))
         .arg("-virtfs")
         .arg(format!(
             "local,path={},mount_tag=out,security_model=none",
