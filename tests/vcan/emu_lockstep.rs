@@ -12,60 +12,21 @@
 //!
 //! Needs vcan: built only with `--features vcan`; run by `cargo xtask vcan`.
 
-// The counting global allocator is an `unsafe impl` forwarding to `System`.
-#![allow(unsafe_code)]
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::thread;
 
 use vsc_bus::{SocketCanBus, SocketCanOptions, monotonic_ns};
 use vsc_control::Controller;
+use vsc_emu::alloc_count::{CountingAlloc, allocations_on_this_thread};
 use vsc_emu::testing::{PeerConfig, PeerEvent, reference_frames, run_controller_peer};
 use vsc_emu::{EmuClock, EmuConfig, Emulator};
 use vsc_plant::{Fidelity, PAPER_LOAD_OHM};
 use vsc_proto::{CanBase, EmuCommand, MsgKind};
 use vsc_vcan_tests::iface;
 
-thread_local! {
-    static TRACK: Cell<bool> = const { Cell::new(false) };
-    static COUNT: Cell<u64> = const { Cell::new(0) };
-}
-
-/// Counts allocations on threads that set `TRACK`.
-struct Counting;
-
-fn note() {
-    let _ = TRACK.try_with(|t| {
-        if t.get() {
-            let _ = COUNT.try_with(|c| c.set(c.get() + 1));
-        }
-    });
-}
-
-// SAFETY: every method forwards its arguments unchanged to `System`; the
-// counting touches only const-initialised thread-locals without destructors.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: the caller's `layout` contract is passed on unchanged.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note();
-        // SAFETY: `ptr`/`layout` came from this allocator, i.e. from `System`.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: `ptr`/`layout` came from this allocator, i.e. from `System`.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static ALLOC: Counting = Counting;
+static GLOBAL: CountingAlloc = CountingAlloc;
 
 /// Plant time simulated \[s\].
 const DURATION_S: f64 = 0.5;
@@ -135,10 +96,9 @@ fn emulator_and_controller_regulate_in_lockstep_over_vcan() {
             .unwrap_or_else(|e| panic!("emulator on {}: {e}", iface()))
     };
     run(&mut emu, &mut emu_bus, 10);
-    TRACK.with(|t| t.set(true));
+    let before = allocations_on_this_thread();
     let stats = run(&mut emu, &mut emu_bus, n - 10);
-    TRACK.with(|t| t.set(false));
-    let allocations = COUNT.with(|c| c.get());
+    let allocations = allocations_on_this_thread() - before;
     let (log, peer_stats) = peer.join().expect("peer thread");
     let log = log.unwrap_or_else(|e| panic!("peer on {}: {e}", iface()));
 

@@ -4,10 +4,7 @@
 //! included) against the emulator over the in-process bus, in both timing
 //! modes (sample-paced against the lockstep stage, timer-paced against the
 //! realtime one).
-#![allow(unsafe_code)]
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
 
@@ -16,51 +13,17 @@ use ringbuf::traits::{Observer, Split};
 use vsc_bus::LoopbackBus;
 use vsc_config::daemon::Timing;
 use vsc_control::Controller;
+use vsc_emu::alloc_count::{CountingAlloc, allocations_on_this_thread};
 use vsc_emu::{EmuClock, EmuConfig, Emulator};
 use vsc_proto::DaemonState;
 use vscd::r#loop::{Live, Record, RtLoop};
 use vscd::rt::Clock;
 
-thread_local! {
-    // Const-initialised and without a destructor: touching it never allocates.
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-struct Counting;
-
-fn count() {
-    let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-}
-
-// SAFETY: every method forwards to the system allocator with the caller's
-// arguments unchanged; the counter is a thread-local Cell that never allocates.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        // SAFETY: the caller's contract for `alloc` is passed on as is.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        count();
-        // SAFETY: as above.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        // SAFETY: as above.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: as above.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAlloc = CountingAlloc;
 
 fn allocs_here() -> u64 {
-    ALLOCS.with(Cell::get)
+    allocations_on_this_thread()
 }
 
 /// Runs the loop 4 000 ticks (start-up), then 20 000 more, counting the

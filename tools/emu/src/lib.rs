@@ -67,6 +67,7 @@
 //! [`Emulator::run`] allocates nothing, takes no lock and logs nothing: the
 //! plant step, encode/decode and the bus calls are allocation-free.
 
+pub mod alloc_count;
 pub mod sequence;
 pub mod testing;
 

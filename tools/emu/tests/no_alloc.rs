@@ -3,65 +3,19 @@
 //! in both clocks, is watched by a counting global allocator that counts
 //! only on the emulator's thread.
 
-// A global allocator is an `unsafe impl`; it only forwards to `System`.
-#![allow(unsafe_code)]
-
 mod common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::sync::atomic::AtomicBool;
 use std::thread;
 
 use common::*;
 use vsc_bus::LoopbackBus;
+use vsc_emu::alloc_count::{CountingAlloc, allocations_on_this_thread};
 use vsc_emu::testing::{PeerConfig, PeerEvent, run_controller_peer};
 use vsc_emu::{EmuClock, Emulator};
 
-thread_local! {
-    static TRACK: Cell<bool> = const { Cell::new(false) };
-    static COUNT: Cell<u64> = const { Cell::new(0) };
-}
-
-struct Counting;
-
-fn note() {
-    // try_with: the allocator may run during thread teardown.
-    let _ = TRACK.try_with(|t| {
-        if t.get() {
-            let _ = COUNT.try_with(|c| c.set(c.get() + 1));
-        }
-    });
-}
-
-// SAFETY: every method forwards its arguments unchanged to `System`, which
-// upholds the `GlobalAlloc` contract; the counting touches only
-// const-initialised thread-locals without destructors (no allocation, no
-// re-entrancy).
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: the caller's `layout` contract is passed on unchanged.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: as `alloc`.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note();
-        // SAFETY: `ptr`/`layout` came from this allocator, i.e. from `System`.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: `ptr`/`layout` came from this allocator, i.e. from `System`.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static ALLOC: Counting = Counting;
+static GLOBAL: CountingAlloc = CountingAlloc;
 
 fn allocations_during(clock: EmuClock) -> (u64, vsc_emu::EmuStats) {
     const WARMUP: u64 = 10;
@@ -91,12 +45,11 @@ fn allocations_during(clock: EmuClock) -> (u64, vsc_emu::EmuStats) {
     let stop = AtomicBool::new(false);
     // Start-up: the first periods register this thread with the bus.
     emu.run_periods(&mut emu_bus, &stop, WARMUP).expect("ok");
-    TRACK.with(|t| t.set(true));
+    let before = allocations_on_this_thread();
     let stats = emu
         .run_periods(&mut emu_bus, &stop, N - WARMUP)
         .expect("ok");
-    TRACK.with(|t| t.set(false));
-    let n = COUNT.with(|c| c.get());
+    let n = allocations_on_this_thread() - before;
     let (log, _bus) = peer.join().expect("peer thread");
     assert!(log.expect("peer ok").frames.len() as u64 >= N - 1);
     (n, stats)
