@@ -36,7 +36,8 @@ use serde_json::Value;
 use vsc_proto::{CanBase, DaemonState, DecodeError, Frame, Message, decode};
 use vsc_vcan_tests::candump::{LogFrame, parse_log};
 use vsc_vcan_tests::dbc::{DbcDecoder, factor_of, value_of};
-use vsc_vcan_tests::record::{self, Row};
+use vscd::r#loop::Record as Row;
+use vscd::record_csv as record;
 
 fn env_path(key: &str) -> PathBuf {
     match std::env::var_os(key) {
@@ -126,20 +127,7 @@ fn in_process_reference(s: &vscd::config::Settings, duration_s: f64) -> Vec<Row>
         status: false,
     };
     let r = vscd::emulate::run(&s, opts, term).unwrap_or_else(|e| panic!("in-process run: {e}"));
-    r.run
-        .records
-        .iter()
-        .map(|r| Row {
-            seq: r.seq,
-            t_rx_ns: r.t_rx_ns,
-            v_s: r.v_s,
-            i_s: r.i_s,
-            v_o: r.v_o,
-            ip_ref: r.ip_ref,
-            m: r.m,
-            state: r.state,
-        })
-        .collect()
+    r.run.records.clone()
 }
 
 /// Every recorded tick equals the reference's, bit for bit (times aside).

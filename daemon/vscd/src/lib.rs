@@ -24,6 +24,7 @@ pub mod config;
 pub mod deadline;
 pub mod emulate;
 pub mod r#loop;
+pub mod record_csv;
 pub mod rig;
 pub mod rt;
 pub mod session;

@@ -94,14 +94,7 @@ fn fail(e: &Error) -> ExitCode {
 
 fn write_record(path: Option<&std::path::Path>, records: &[vscd::r#loop::Record]) {
     let Some(path) = path else { return };
-    let mut text = String::from("seq,t_rx_ns,v_s,i_s,v_o,ip_ref,m,state\n");
-    for r in records {
-        text.push_str(&format!(
-            "{},{},{},{},{},{},{},{}\n",
-            r.seq, r.t_rx_ns, r.v_s, r.i_s, r.v_o, r.ip_ref, r.m, r.state
-        ));
-    }
-    if let Err(e) = std::fs::write(path, text) {
+    if let Err(e) = std::fs::write(path, vscd::record_csv::to_csv(records)) {
         eprintln!("vscd: cannot write {}: {e}", path.display());
     }
 }

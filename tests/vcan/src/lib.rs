@@ -2,8 +2,9 @@
 //! with an error that says what to do when the kernel has no CAN, waiting for a
 //! particular frame, and latency statistics; plus the readers the rig
 //! checkers (`rig_checks.rs`) use on the files a two-process run leaves:
-//! [`candump`] logs, [`dbc`]-driven decoding and [`record`] CSVs. Those need
-//! no vcan and are unit-tested by the normal `cargo test`.
+//! [`candump`] logs and [`dbc`]-driven decoding (the daemon's `--record` CSV
+//! is read with `vscd::record_csv`, beside its writer). Those need no vcan
+//! and are unit-tested by the normal `cargo test`.
 //!
 //! Invariant: nothing here ever turns "no vcan" into success. Opening a socket
 //! on a kernel without CAN is an error ([`VcanError::Open`]) whose message
@@ -11,7 +12,6 @@
 
 pub mod candump;
 pub mod dbc;
-pub mod record;
 
 use std::time::{Duration, Instant};
 

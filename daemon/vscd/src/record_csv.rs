@@ -1,30 +1,14 @@
-//! The CSV `vscd --record FILE` writes: a header
-//! `seq,t_rx_ns,v_s,i_s,v_o,ip_ref,m,state` and one row per control tick,
-//! floats in Rust's shortest round-trip form, so a parsed value is bit for
-//! bit the one the daemon used.
+//! The CSV `vscd --record FILE` writes and the tests read back: a header
+//! [`HEADER`] and one row per control tick ([`Record`]), floats in Rust's
+//! shortest round-trip form, so a parsed value is bit for bit the one the
+//! daemon used. Writer and reader live side by side so the format cannot
+//! drift.
 
-/// One recorded tick.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Row {
-    /// Sample sequence number (0 = the first sample the daemon saw).
-    pub seq: u64,
-    /// Receive time \[ns\].
-    pub t_rx_ns: u64,
-    /// Grid voltage \[V\].
-    pub v_s: f64,
-    /// Line current \[A\].
-    pub i_s: f64,
-    /// Bus voltage \[V\].
-    pub v_o: f64,
-    /// i_p,ref \[A\].
-    pub ip_ref: f64,
-    /// Modulation index sent (before wire quantisation).
-    pub m: f64,
-    /// Daemon state (DaemonState wire value).
-    pub state: u8,
-}
+use std::fmt::Write as _;
 
-/// The header `vscd` writes.
+use crate::r#loop::Record;
+
+/// The header line.
 pub const HEADER: &str = "seq,t_rx_ns,v_s,i_s,v_o,ip_ref,m,state";
 
 /// A record file that is not what `vscd --record` writes.
@@ -43,12 +27,27 @@ pub enum RecordError {
     },
 }
 
-fn row(line: &str) -> Option<Row> {
+/// The whole file for `records`.
+pub fn to_csv(records: &[Record]) -> String {
+    let mut text = String::with_capacity(64 * (records.len() + 1));
+    text.push_str(HEADER);
+    text.push('\n');
+    for r in records {
+        let _ = writeln!(
+            text,
+            "{},{},{},{},{},{},{},{}",
+            r.seq, r.t_rx_ns, r.v_s, r.i_s, r.v_o, r.ip_ref, r.m, r.state
+        );
+    }
+    text
+}
+
+fn row(line: &str) -> Option<Record> {
     let f: Vec<&str> = line.split(',').collect();
     if f.len() != 8 {
         return None;
     }
-    Some(Row {
+    Some(Record {
         seq: f[0].parse().ok()?,
         t_rx_ns: f[1].parse().ok()?,
         v_s: f[2].parse().ok()?,
@@ -61,7 +60,7 @@ fn row(line: &str) -> Option<Row> {
 }
 
 /// Parses a whole record file.
-pub fn parse(text: &str) -> Result<Vec<Row>, RecordError> {
+pub fn parse(text: &str) -> Result<Vec<Record>, RecordError> {
     let mut lines = text.lines();
     let header = lines.next().unwrap_or_default();
     if header != HEADER {
@@ -81,6 +80,23 @@ pub fn parse(text: &str) -> Result<Vec<Row>, RecordError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn written_records_parse_back_bit_for_bit() {
+        let r = Record {
+            seq: 7,
+            t_rx_ns: 123,
+            v_s: 0.1 + 0.2,
+            i_s: -1.5,
+            v_o: 400.0,
+            ip_ref: 0.25,
+            m: -0.999969482421875,
+            state: 3,
+        };
+        let back = parse(&to_csv(&[r, r])).expect("valid");
+        assert_eq!(back, vec![r, r]);
+        assert_eq!(back[0].v_s.to_bits(), r.v_s.to_bits());
+    }
 
     #[test]
     fn rows_round_trip_the_daemon_s_float_format() {
