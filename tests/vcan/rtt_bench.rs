@@ -25,8 +25,7 @@
 //! Invariants: a peer that never answers is an error, not a figure; every
 //! process this starts is stopped by its own PID and waited for.
 
-// SCHED_FIFO, mlockall, absolute clock_nanosleep and SIGTERM to our own child
-// are libc calls with plain arguments.
+// SIGTERM to our own child is a libc call with plain arguments.
 #![allow(unsafe_code)]
 
 use std::fmt::Write as _;
@@ -125,53 +124,19 @@ fn parse(args: &[String]) -> Result<Opts, BenchError> {
     Ok(o)
 }
 
-fn now_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid timespec to write; CLOCK_MONOTONIC always exists.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
-
-fn sleep_until(t_ns: u64) {
-    let ts = libc::timespec {
-        tv_sec: (t_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (t_ns % 1_000_000_000) as libc::c_long,
-    };
-    // SAFETY: `ts` is a valid timespec; no remainder is needed with TIMER_ABSTIME.
-    while unsafe {
-        libc::clock_nanosleep(
-            libc::CLOCK_MONOTONIC,
-            libc::TIMER_ABSTIME,
-            &ts,
-            std::ptr::null_mut(),
-        )
-    } == libc::EINTR
-    {}
-}
-
-/// SCHED_FIFO `priority` and locked memory for the calling thread; what was
-/// refused is returned as text (the figures are then worth less, not wrong).
+/// SCHED_FIFO `priority` and locked memory for the calling thread, as the
+/// daemon sets itself up ([`vscd::rt::setup`]); what was refused is returned
+/// as text (the figures are then worth less, not wrong).
 fn go_realtime(priority: i32) -> Option<String> {
-    let param = libc::sched_param {
-        sched_priority: priority,
-    };
-    // SAFETY: pid 0 is the calling thread; `param` outlives the call.
-    let fifo = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
-    let fifo_err = (fifo != 0).then(std::io::Error::last_os_error);
-    // SAFETY: flags only.
-    let ml = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
-    let ml_err = (ml != 0).then(std::io::Error::last_os_error);
-    match (fifo_err, ml_err) {
-        (None, None) => None,
-        (f, m) => Some(format!(
-            "SCHED_FIFO {priority}: {}; mlockall: {}",
-            f.map_or("ok".into(), |e| e.to_string()),
-            m.map_or("ok".into(), |e| e.to_string())
-        )),
-    }
+    let r = vscd::rt::setup(&vsc_config::daemon::RtParams {
+        priority: u8::try_from(priority.clamp(1, 99)).ok(),
+        cpu: None,
+        mlockall: true,
+        timing: vsc_config::daemon::Timing::Sample,
+        overrun_limit: 0,
+        cpu_dma_latency_zero: false,
+    });
+    (!r.all_ok()).then(|| r.message())
 }
 
 /// `echo` mode: answer every request frame with the same payload under the
@@ -220,8 +185,8 @@ impl Peer {
             // SAFETY: signals our own, not yet reaped, child by its PID.
             unsafe { libc::kill(pid, libc::SIGTERM) };
         }
-        let t0 = now_ns();
-        while matches!(c.try_wait(), Ok(None)) && now_ns() - t0 < 5_000_000_000 {
+        let t0 = vsc_bus::monotonic_ns();
+        while matches!(c.try_wait(), Ok(None)) && vsc_bus::monotonic_ns() - t0 < 5_000_000_000 {
             std::thread::sleep(Duration::from_millis(20));
         }
         if matches!(c.try_wait(), Ok(None)) {
@@ -268,9 +233,9 @@ impl Exchange for Echo {
     }
 
     fn answer(&mut self, seq: u64, timeout: Duration) -> Result<bool, BenchError> {
-        let deadline = now_ns() + timeout.as_nanos() as u64;
+        let deadline = vsc_bus::monotonic_ns() + timeout.as_nanos() as u64;
         loop {
-            let left = Duration::from_nanos(deadline.saturating_sub(now_ns()));
+            let left = Duration::from_nanos(deadline.saturating_sub(vsc_bus::monotonic_ns()));
             match self.rx.recv_id(ECHO_ANS_ID, left) {
                 Ok(f) if f.data() == seq.to_le_bytes() => return Ok(true),
                 // A late answer to an earlier request.
@@ -312,9 +277,9 @@ impl Exchange for Daemon {
 
     fn answer(&mut self, _seq: u64, timeout: Duration) -> Result<bool, BenchError> {
         let id = u32::from(self.base.id(MsgKind::Duty));
-        let deadline = now_ns() + timeout.as_nanos() as u64;
+        let deadline = vsc_bus::monotonic_ns() + timeout.as_nanos() as u64;
         loop {
-            let left = Duration::from_nanos(deadline.saturating_sub(now_ns()));
+            let left = Duration::from_nanos(deadline.saturating_sub(vsc_bus::monotonic_ns()));
             match self.rx.recv_id(id, left) {
                 Ok(f) => {
                     // A PWM-off Duty sent on a fault, or a late answer,
@@ -370,14 +335,14 @@ fn measure<E: Exchange>(ex: &mut E, o: &Opts, n: u64) -> Result<Vec<Duration>, B
     }
     let mut rtt = Vec::with_capacity(n as usize);
     let mut lost = 0u64;
-    let mut next = now_ns();
+    let mut next = vsc_bus::monotonic_ns();
     for i in 0..o.warmup + n {
         seq += 1;
-        sleep_until(next);
-        let t0 = now_ns();
+        vscd::rt::Clock::new().sleep_until(next);
+        let t0 = vsc_bus::monotonic_ns();
         ex.send(seq)?;
         let ok = ex.answer(seq, REPLY_TIMEOUT)?;
-        let t1 = now_ns();
+        let t1 = vsc_bus::monotonic_ns();
         if i >= o.warmup {
             if ok {
                 rtt.push(Duration::from_nanos(t1 - t0));

@@ -7,8 +7,8 @@
 //! caller prints it ONCE and the loop runs on the normal scheduler. Nothing
 //! here is silent and nothing here is fatal.
 //!
-//! [`Clock`] is CLOCK_MONOTONIC in the time base of [`vsc_bus::monotonic_ns`]
-//! (which is anchored at first use), and sleeps with absolute-time
+//! [`Clock`] is CLOCK_MONOTONIC, the time base of [`vsc_bus::monotonic_ns`]
+//! and of the bus's receive timestamps, and sleeps with absolute-time
 //! `clock_nanosleep(TIMER_ABSTIME)`, so a late wake-up never shifts the
 //! period grid. Reading and sleeping are the only syscalls the loop makes
 //! besides the CAN socket's.
@@ -206,44 +206,15 @@ fn hold_zero_dma_latency() -> Step {
     }
 }
 
-fn raw_monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid timespec to write; CLOCK_MONOTONIC always exists.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
-
-/// CLOCK_MONOTONIC in the [`vsc_bus::monotonic_ns`] time base, with
-/// absolute-time sleeps.
-#[derive(Clone, Copy, Debug)]
-pub struct Clock {
-    /// raw CLOCK_MONOTONIC - monotonic_ns().
-    offset_ns: u64,
-}
-
-impl Default for Clock {
-    fn default() -> Self {
-        Self::new()
-    }
-}
+/// CLOCK_MONOTONIC ([`vsc_bus::monotonic_ns`], the time base of the bus's
+/// receive timestamps), with absolute-time sleeps on the same clock.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Clock;
 
 impl Clock {
-    /// Measures the offset between the raw clock and the bus time base
-    /// (the tightest of a few back-to-back readings, well under 1 us).
+    /// The clock.
     pub fn new() -> Self {
-        let mut best = (u64::MAX, 0u64);
-        for _ in 0..16 {
-            let a = raw_monotonic_ns();
-            let b = vsc_bus::monotonic_ns();
-            let c = raw_monotonic_ns();
-            if c - a < best.0 {
-                best = (c - a, (a + (c - a) / 2).saturating_sub(b));
-            }
-        }
-        Self { offset_ns: best.1 }
+        Self
     }
 
     /// Now \[ns, bus time base\].
@@ -256,10 +227,9 @@ impl Clock {
     /// returns at once if it is past. Restarts after signals.
     #[inline]
     pub fn sleep_until(&self, t_ns: u64) {
-        let raw = t_ns.saturating_add(self.offset_ns);
         let ts = libc::timespec {
-            tv_sec: (raw / 1_000_000_000) as libc::time_t,
-            tv_nsec: (raw % 1_000_000_000) as libc::c_long,
+            tv_sec: (t_ns / 1_000_000_000) as libc::time_t,
+            tv_nsec: (t_ns % 1_000_000_000) as libc::c_long,
         };
         loop {
             // SAFETY: `ts` is a valid timespec; the remainder pointer may be
@@ -290,7 +260,7 @@ mod tests {
         let target = t0 + 2_000_000;
         c.sleep_until(target);
         let t1 = c.now_ns();
-        // Never early (allowing the offset measurement's sub-us error);
+        // Never early (the sleep and the reading are the same clock);
         // lateness is the scheduler's and not asserted.
         assert!(t1 + 2_000 >= target, "woke {} ns early", target - t1);
         // A deadline in the past returns at once.

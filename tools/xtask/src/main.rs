@@ -5,6 +5,9 @@
 //!   otherwise in a throwaway microVM the harness provisions itself; see
 //!   [`vm`]). `.ci/run` calls exactly this;
 //! - `cargo xtask vcan`: only the vcan tests;
+//! - `cargo xtask vcan-realtime`: the realtime rig run (timer-mode daemon
+//!   against the free-running stage), kept out of `test` because under TCG it
+//!   fails by chance (see [`vm::realtime_tests`]);
 //! - `cargo xtask vcan-sh SNIPPET`: run a shell snippet on vcan (dev aid);
 //! - `cargo xtask vcan-provision`: install/fetch what the microVM needs;
 //! - `cargo xtask bench`: the benchmarks whose figures the README quotes;
@@ -46,9 +49,13 @@ fn run(what: &str, mut cmd: Command) -> Result<()> {
     Ok(())
 }
 
-fn vcan() -> Result<()> {
+fn vcan(realtime: bool) -> Result<()> {
     let opts = vm::VmOptions::new(workspace_root())?;
-    let tests = vm::smoke_tests(&opts)?;
+    let tests = if realtime {
+        vm::realtime_tests(&opts)?
+    } else {
+        vm::smoke_tests(&opts)?
+    };
     let report = vm::run_vcan_tests(&opts, &tests)?;
     eprintln!(
         "xtask: vcan tests ran in {:?} mode, run directory {}",
@@ -78,7 +85,7 @@ fn test() -> Result<()> {
     let mut c = cargo();
     c.args(["test", "--workspace"]);
     run("tests", c)?;
-    vcan()
+    vcan(false)
 }
 
 fn bench() -> Result<()> {
@@ -91,7 +98,8 @@ fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     match args.first().map(String::as_str) {
         Some("test") | Some("ci") => test(),
-        Some("vcan") => vcan(),
+        Some("vcan") => vcan(false),
+        Some("vcan-realtime") => vcan(true),
         Some("vcan-sh") => {
             let opts = vm::VmOptions::new(workspace_root())?;
             let snippet = args[1..].join(" ");
@@ -113,7 +121,7 @@ fn main() -> Result<()> {
         Some("bench-vcan") => bench::bench_vcan(&workspace_root(), &args[1..]),
         _ => {
             eprintln!(
-                "usage: cargo xtask <test|ci|vcan|vcan-sh SNIPPET|vcan-provision|bench|bench-rt|bench-vcan>"
+                "usage: cargo xtask <test|ci|vcan|vcan-realtime|vcan-sh SNIPPET|vcan-provision|bench|bench-rt|bench-vcan>"
             );
             std::process::exit(2)
         }
