@@ -157,7 +157,7 @@ pub struct SimConfig {
 }
 
 /// The text of a configuration file and its stem (the default name).
-pub(crate) fn read_file(path: &Path) -> Result<(String, String), ConfigError> {
+pub fn read_file(path: &Path) -> Result<(String, String), ConfigError> {
     let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
         path: path.display().to_string(),
         source,

@@ -77,14 +77,7 @@ pub fn load(path: Option<&Path>) -> Result<Settings, SettingsError> {
     match path {
         None => from_str(DEFAULT_CONFIG, DEFAULT_NAME),
         Some(p) => {
-            let text = std::fs::read_to_string(p).map_err(|source| ConfigError::Io {
-                path: p.display().to_string(),
-                source,
-            })?;
-            let stem = p
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_default();
+            let (text, stem) = vsc_config::validate::read_file(p)?;
             from_str(&text, &stem)
         }
     }
