@@ -374,8 +374,8 @@ const fn status_signals(
     state: SignalDef,
     count_a: SignalDef,
     count_b: SignalDef,
-) -> [SignalDef; 18] {
-    let mut out = [CRC; 18];
+) -> [SignalDef; 19] {
+    let mut out = [CRC; 19];
     out[1] = COUNTER;
     out[2] = state;
     let mut i = 0;
@@ -383,8 +383,8 @@ const fn status_signals(
         out[3 + i] = SignalDef::flag(Faults::NAMES[i], FAULTS_START + i as u8);
         i += 1;
     }
-    out[16] = count_a;
-    out[17] = count_b;
+    out[17] = count_a;
+    out[18] = count_b;
     out
 }
 
@@ -398,7 +398,7 @@ pub mod stage_status {
     /// Duty frames not answering the latest sample.
     pub const STALE_DUTY: SignalDef = SignalDef::uint("stale_duty", 48, 16, u16::MAX);
     /// In table order (faults in bit order between state and the counters).
-    pub const SIGNALS: [SignalDef; 18] = super::status_signals(STATE, DUTY_RX_ERRORS, STALE_DUTY);
+    pub const SIGNALS: [SignalDef; 19] = super::status_signals(STATE, DUTY_RX_ERRORS, STALE_DUTY);
 }
 
 /// Signals of DaemonStatus.
@@ -411,7 +411,7 @@ pub mod daemon_status {
     /// Missed real-time loop periods.
     pub const DEADLINE_MISSES: SignalDef = SignalDef::uint("deadline_misses", 48, 16, u16::MAX);
     /// In table order (faults in bit order between state and the counters).
-    pub const SIGNALS: [SignalDef; 18] =
+    pub const SIGNALS: [SignalDef; 19] =
         super::status_signals(STATE, SAMPLE_RX_ERRORS, DEADLINE_MISSES);
 }
 

@@ -64,7 +64,7 @@
 //!
 //! Fault bit i at start bit 16 + i: overvoltage, undervoltage, overcurrent,
 //! grid_fault, pll_unlocked, can_timeout, e2e_errors, deadline_overrun,
-//! bus_off, pwm_watchdog, emu_injected, overtemperature, internal.
+//! bus_off, pwm_watchdog, emu_injected, overtemperature, internal, stage_fault.
 //!
 //! ## EmuCommand: id base+0x20, data ID 0x1A21, RIG -> STAGE, on change
 //!

@@ -90,14 +90,17 @@ wire_enum! {
         Init = 0 => "init",
         /// Ready, not commanding PWM.
         Standby = 1 => "standby",
-        /// Locking the PLL to the grid before enabling PWM.
-        Syncing = 2 => "syncing",
+        /// Waiting for the grid: PLL locked and v_o above the precharge
+        /// threshold; PWM off.
+        WaitGrid = 2 => "wait_grid",
         /// Closed-loop control running.
         Running = 3 => "running",
         /// Tripped; commanding PWM off.
         Fault = 4 => "fault",
         /// Orderly shutdown in progress.
         Shutdown = 5 => "shutdown",
+        /// PWM on, Vo_ref ramping from the rectified peak to its setpoint.
+        Ramp = 6 => "ramp",
     }
 }
 
@@ -161,9 +164,11 @@ impl Faults {
     pub const OVERTEMPERATURE: Faults = Faults(1 << 11);
     /// Internal error (configuration mismatch, failed self-check).
     pub const INTERNAL: Faults = Faults(1 << 12);
+    /// The power stage reports a fault of its own (`Samples::stage_fault`).
+    pub const STAGE_FAULT: Faults = Faults(1 << 13);
 
     /// DBC signal names of the fault bits; index = bit number.
-    pub const NAMES: [&'static str; 13] = [
+    pub const NAMES: [&'static str; 14] = [
         "overvoltage",
         "undervoltage",
         "overcurrent",
@@ -177,6 +182,7 @@ impl Faults {
         "emu_injected",
         "overtemperature",
         "internal",
+        "stage_fault",
     ];
     /// Mask of the defined bits; the others are reserved (sent 0, ignored).
     pub const KNOWN: u16 = (1 << Self::NAMES.len()) - 1;
@@ -378,6 +384,7 @@ mod tests {
             Faults::EMU_INJECTED,
             Faults::OVERTEMPERATURE,
             Faults::INTERNAL,
+            Faults::STAGE_FAULT,
         ];
         for (i, f) in all.iter().enumerate() {
             assert_eq!(f.bits(), 1 << i);
@@ -387,6 +394,6 @@ mod tests {
         assert!(set.contains(Faults::BUS_OFF));
         set.remove(Faults::BUS_OFF);
         assert_eq!(set, Faults::OVERCURRENT);
-        assert_eq!(Faults::from_bits_truncate(0xFFFF).bits(), 0x1FFF);
+        assert_eq!(Faults::from_bits_truncate(0xFFFF).bits(), 0x3FFF);
     }
 }

@@ -340,7 +340,7 @@ fn dbc_driven_decoder_reads_what_the_codec_wrote() {
 
     let faults = Faults::PLL_UNLOCKED | Faults::DEADLINE_OVERRUN;
     let ds = DaemonStatus {
-        state: DaemonState::Syncing,
+        state: DaemonState::WaitGrid,
         faults,
         sample_rx_errors: 7,
         deadline_misses: 300,

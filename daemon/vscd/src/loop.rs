@@ -436,7 +436,7 @@ impl<B: Bus> RtLoop<B> {
             || (self.state == DaemonState::Fault && self.faults.is_empty())
         {
             self.ctl.reset();
-            self.set_state(DaemonState::Syncing);
+            self.set_state(DaemonState::WaitGrid);
         }
         let d = self.ctl.step(&vsc_control::Samples {
             v_s: s.v_s,
@@ -444,7 +444,7 @@ impl<B: Bus> RtLoop<B> {
             v_o: s.v_o,
         });
         let st = self.ctl.internals();
-        if self.state == DaemonState::Syncing && st.locked && !st.enabled {
+        if self.state == DaemonState::WaitGrid && st.locked && !st.enabled {
             self.ctl.set_enabled(true);
             self.set_state(DaemonState::Running);
         }
