@@ -374,8 +374,8 @@ const fn status_signals(
     state: SignalDef,
     count_a: SignalDef,
     count_b: SignalDef,
-) -> [SignalDef; 19] {
-    let mut out = [CRC; 19];
+) -> [SignalDef; 20] {
+    let mut out = [CRC; 20];
     out[1] = COUNTER;
     out[2] = state;
     let mut i = 0;
@@ -383,8 +383,8 @@ const fn status_signals(
         out[3 + i] = SignalDef::flag(Faults::NAMES[i], FAULTS_START + i as u8);
         i += 1;
     }
-    out[17] = count_a;
-    out[18] = count_b;
+    out[18] = count_a;
+    out[19] = count_b;
     out
 }
 
@@ -398,7 +398,7 @@ pub mod stage_status {
     /// Duty frames not answering the latest sample.
     pub const STALE_DUTY: SignalDef = SignalDef::uint("stale_duty", 48, 16, u16::MAX);
     /// In table order (faults in bit order between state and the counters).
-    pub const SIGNALS: [SignalDef; 19] = super::status_signals(STATE, DUTY_RX_ERRORS, STALE_DUTY);
+    pub const SIGNALS: [SignalDef; 20] = super::status_signals(STATE, DUTY_RX_ERRORS, STALE_DUTY);
 }
 
 /// Signals of DaemonStatus.
@@ -411,7 +411,7 @@ pub mod daemon_status {
     /// Missed real-time loop periods.
     pub const DEADLINE_MISSES: SignalDef = SignalDef::uint("deadline_misses", 48, 16, u16::MAX);
     /// In table order (faults in bit order between state and the counters).
-    pub const SIGNALS: [SignalDef; 19] =
+    pub const SIGNALS: [SignalDef; 20] =
         super::status_signals(STATE, SAMPLE_RX_ERRORS, DEADLINE_MISSES);
 }
 
@@ -434,9 +434,9 @@ pub mod emu_command {
     );
     /// Load connect.
     pub const LOAD_CONNECT: SignalDef = SignalDef::flag("load_connect", 32);
-    /// Grid sag depth.
+    /// Grid sag depth (negative = swell).
     pub const GRID_SAG: SignalDef =
-        SignalDef::scaled("grid_sag", 33, 7, false, 0.01, 0.0, 0.0, 1.0, "");
+        SignalDef::scaled("grid_sag", 33, 7, true, 0.01, 0.0, -0.64, 0.63, "");
     /// Grid frequency offset.
     pub const FREQ_STEP: SignalDef =
         SignalDef::scaled("freq_step", 40, 8, true, 0.05, 0.0, -6.4, 6.35, "Hz");
@@ -592,7 +592,7 @@ mod tests {
         assert_eq!((samples::V_O.raw_min, samples::V_O.raw_max), (0, 65535));
         assert_eq!(
             (emu_command::GRID_SAG.raw_min, emu_command::GRID_SAG.raw_max),
-            (0, 100)
+            (-64, 63)
         );
     }
 

@@ -57,14 +57,15 @@
 //! | bits  | StageStatus        | DaemonStatus       | type   |
 //! |-------|--------------------|--------------------|--------|
 //! | 12-15 | state (StageState) | state (DaemonState)| enum4  |
-//! | 16-28 | fault bits 0..12 ([`Faults::NAMES`]) | same | 13 bits |
-//! | 29-31 | reserved           | reserved           |        |
+//! | 16-30 | fault bits 0..14 ([`Faults::NAMES`]) | same | 15 bits |
+//! | 31    | reserved           | reserved           |        |
 //! | 32-47 | duty_rx_errors     | sample_rx_errors   | uint16, wrapping |
 //! | 48-63 | stale_duty         | deadline_misses    | uint16, wrapping |
 //!
 //! Fault bit i at start bit 16 + i: overvoltage, undervoltage, overcurrent,
 //! grid_fault, pll_unlocked, can_timeout, e2e_errors, deadline_overrun,
-//! bus_off, pwm_watchdog, emu_injected, overtemperature, internal, stage_fault.
+//! bus_off, pwm_watchdog, emu_injected, overtemperature, internal, stage_fault,
+//! sensor_fault.
 //!
 //! ## EmuCommand: id base+0x20, data ID 0x1A21, RIG -> STAGE, on change
 //!
@@ -73,7 +74,7 @@
 //! | 12-15 | fault_sel       | enum4  |       | [`EmuFault`] |      |
 //! | 16-31 | load_resistance | uint16 | 0.02  | 0..1310.7    | ohm  |
 //! | 32    | load_connect    | bit    |       | 0/1          |      |
-//! | 33-39 | grid_sag        | uint7  | 0.01  | 0..1 (raw > 100 invalid) | |
+//! | 33-39 | grid_sag        | int7   | 0.01  | -0.64..0.63 (< 0: swell) | |
 //! | 40-47 | freq_step       | int8   | 0.05  | -6.4..6.35   | Hz   |
 //! | 48-63 | fault_param     | uint16 | 1     | 0..65535     |      |
 //!

@@ -106,27 +106,42 @@ wire_enum! {
 
 wire_enum! {
     /// Fault an emulated stage injects on [`EmuCommand`]; the meaning of
-    /// [`EmuCommand::fault_param`] depends on it.
+    /// [`EmuCommand::fault_param`] depends on it. A selector acts when a
+    /// command's (`fault`, `fault_param`) differs from the previous
+    /// command's (a repeated command re-arms nothing); several faults may be
+    /// active at once; `none` clears them all. Durations are plant time.
     EmuFault {
-        /// No injected fault (clears a previous one).
+        /// No injected fault: clears every active one.
         #[default]
         None = 0 => "none",
-        /// Drop the next `fault_param` Samples frames.
+        /// Withhold the next `fault_param` Samples frames (their alive
+        /// counters are used up, as frames lost on the bus).
         DropSamples = 1 => "drop_samples",
         /// Send the next `fault_param` Samples frames with a wrong CRC.
         CorruptCrc = 2 => "corrupt_crc",
-        /// Repeat the alive counter for the next `fault_param` Samples frames.
+        /// Send the next `fault_param` Samples frames with the alive counter
+        /// of the frame before (a receiver's E2E check says `Repeated`).
         FreezeCounter = 3 => "freeze_counter",
-        /// Delay every Samples frame by `fault_param` microseconds.
+        /// Hold every Samples frame `fault_param` microseconds before
+        /// sending it, until `none`.
         DelaySamples = 4 => "delay_samples",
-        /// Stay off the bus for `fault_param` milliseconds, as after bus-off.
+        /// Send nothing (Samples, StageStatus) for `fault_param`
+        /// milliseconds, as after bus-off.
         BusOff = 5 => "bus_off",
-        /// Trip on DC-bus overvoltage now.
+        /// Trip on DC-bus overvoltage now: PWM off, state `fault`, until `none`.
         OvervoltageTrip = 6 => "overvoltage_trip",
-        /// Ignore Duty commands (hold the last one) for `fault_param` milliseconds.
+        /// Keep applying the present duty for `fault_param` milliseconds,
+        /// ignoring Duty frames (a disable too) and the stage's own
+        /// watchdog and trip: a stuck gate drive.
         PwmStuck = 7 => "pwm_stuck",
-        /// Remove the grid voltage for `fault_param` milliseconds.
+        /// Grid voltage 0 for `fault_param` milliseconds.
         GridLoss = 8 => "grid_loss",
+        /// Freeze one measurement at its present value until `none`:
+        /// `fault_param` 0 = v_s, 1 = i_s, 2 = v_o (others are refused).
+        StuckSensor = 9 => "stuck_sensor",
+        /// Short the bridge's AC terminals until `none`: the bridge voltage
+        /// is 0 and the grid drives the line current through the reactor.
+        ShortCircuit = 10 => "short_circuit",
     }
 }
 
@@ -166,9 +181,11 @@ impl Faults {
     pub const INTERNAL: Faults = Faults(1 << 12);
     /// The power stage reports a fault of its own (`Samples::stage_fault`).
     pub const STAGE_FAULT: Faults = Faults(1 << 13);
+    /// A measurement is implausible: frozen while it must move.
+    pub const SENSOR_FAULT: Faults = Faults(1 << 14);
 
     /// DBC signal names of the fault bits; index = bit number.
-    pub const NAMES: [&'static str; 14] = [
+    pub const NAMES: [&'static str; 15] = [
         "overvoltage",
         "undervoltage",
         "overcurrent",
@@ -183,6 +200,7 @@ impl Faults {
         "overtemperature",
         "internal",
         "stage_fault",
+        "sensor_fault",
     ];
     /// Mask of the defined bits; the others are reserved (sent 0, ignored).
     pub const KNOWN: u16 = (1 << Self::NAMES.len()) - 1;
@@ -310,7 +328,9 @@ pub struct EmuCommand {
     pub load_connect: bool,
     /// Load resistance, ohm (wire: uint16 x 0.02 ohm, 0..1310.7 ohm).
     pub load_resistance: f64,
-    /// Grid sag depth, fraction of nominal in [0, 1] (wire: 7 bits x 0.01).
+    /// Grid sag depth, fraction of nominal: the grid runs at `1 - grid_sag`
+    /// of nominal; negative = swell (wire: signed 7 bits x 0.01,
+    /// -0.64..0.63, i.e. 37 % .. 164 % of nominal).
     pub grid_sag: f64,
     /// Grid frequency offset from nominal, Hz (wire: int8 x 0.05 Hz, -6.4..6.35 Hz).
     pub freq_step: f64,
@@ -365,7 +385,8 @@ mod tests {
             assert_eq!(EmuFault::from_raw(s.raw()), Some(*s));
         }
         assert_eq!(StageState::from_raw(6), None);
-        assert_eq!(EmuFault::from_raw(9), None);
+        assert_eq!(EmuFault::from_raw(11), None);
+        assert_eq!(EmuFault::from_raw(10), Some(EmuFault::ShortCircuit));
     }
 
     #[test]
@@ -385,6 +406,7 @@ mod tests {
             Faults::OVERTEMPERATURE,
             Faults::INTERNAL,
             Faults::STAGE_FAULT,
+            Faults::SENSOR_FAULT,
         ];
         for (i, f) in all.iter().enumerate() {
             assert_eq!(f.bits(), 1 << i);
@@ -394,6 +416,6 @@ mod tests {
         assert!(set.contains(Faults::BUS_OFF));
         set.remove(Faults::BUS_OFF);
         assert_eq!(set, Faults::OVERCURRENT);
-        assert_eq!(Faults::from_bits_truncate(0xFFFF).bits(), 0x3FFF);
+        assert_eq!(Faults::from_bits_truncate(0xFFFF).bits(), 0x7FFF);
     }
 }

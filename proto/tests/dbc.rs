@@ -364,9 +364,9 @@ fn dbc_driven_decoder_reads_what_the_codec_wrote() {
     let e = EmuCommand {
         load_connect: true,
         load_resistance: 166.67,
-        grid_sag: 0.3,
+        grid_sag: -0.25, // a swell: the signed signal's sign bit set
         freq_step: -1.25,
-        fault: EmuFault::CorruptCrc,
+        fault: EmuFault::ShortCircuit,
         fault_param: 5,
     };
     let f = encode(&e, Counter::new(5).expect("valid"), base).frame;
@@ -376,10 +376,10 @@ fn dbc_driven_decoder_reads_what_the_codec_wrote() {
         &[
             ("crc", crc_of(&f)),
             ("counter", 5.0),
-            ("fault_sel", 2.0),
+            ("fault_sel", 10.0),
             ("load_resistance", 166.67),
             ("load_connect", 1.0),
-            ("grid_sag", 0.3),
+            ("grid_sag", -0.25),
             ("freq_step", -1.25),
             ("fault_param", 5.0),
         ],

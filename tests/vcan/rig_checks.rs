@@ -121,12 +121,12 @@ impl EmuOut {
 fn in_process_reference(s: &vscd::config::Settings, duration_s: f64) -> Vec<Row> {
     let mut s = s.clone();
     s.file.daemon.duration_s = Some(duration_s);
-    let term = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let opts = vscd::emulate::EmulateOptions {
         lockstep: true,
         status: false,
     };
-    let r = vscd::emulate::run(&s, opts, term).unwrap_or_else(|e| panic!("in-process run: {e}"));
+    let r = vscd::emulate::run(&s, opts, vscd::session::Signals::default())
+        .unwrap_or_else(|e| panic!("in-process run: {e}"));
     r.run.records.clone()
 }
 

@@ -23,9 +23,11 @@
 //!   [`BusError::NoCanInKernel`] even when the interface does not exist
 //!   either; see [`socketcan_bus`].
 
+pub mod impair;
 pub mod loopback;
 pub mod socketcan_bus;
 
+pub use impair::{ImpairControl, ImpairStats, Impaired};
 pub use loopback::{FaultFilter, LoopbackBus, LoopbackStats};
 pub use socketcan_bus::{SocketCanBus, SocketCanOptions, SocketCanStats};
 pub use vsc_proto::Frame;

@@ -12,7 +12,7 @@
 
 use std::path::Path;
 
-use crate::raw::{RawBus, RawDaemon, RawFile, RawRt};
+use crate::raw::{RawBus, RawDaemon, RawFile, RawProtect, RawRt, RawSupervisor};
 use crate::validate::{ConfigError, Rig, validate_rig};
 
 /// Highest CAN id base that leaves room for the highest message offset
@@ -95,6 +95,52 @@ pub struct BusParams {
     pub can_timeout_periods: u32,
 }
 
+/// `[supervisor]`, validated.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SupervisorParams {
+    /// Bus voltage above which WaitGrid may go on to Ramp \[V\].
+    pub precharge_v: f64,
+    /// Vo_ref ramp rate \[V/s\].
+    pub ramp_v_per_s: f64,
+    /// PWM-off hold after a trip and on shutdown \[s\].
+    pub safe_hold_s: f64,
+    /// Automatic restarts after a bus-off (0 = latch).
+    pub bus_off_restarts: u32,
+    /// Healthy bus time before an automatic bus-off restart \[s\].
+    pub restart_delay_s: f64,
+}
+
+/// `[protect]`, validated: trip thresholds.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ProtectParams {
+    /// DC overvoltage trip \[V\].
+    pub vo_max_v: f64,
+    /// DC undervoltage trip (Ramp and Run) \[V\].
+    pub vo_min_v: f64,
+    /// Overcurrent trip on |i_s| \[A\].
+    pub i_max_a: f64,
+    /// Grid amplitude window, lower end \[V, peak\].
+    pub grid_v_min_v: f64,
+    /// Grid amplitude window, upper end \[V, peak\].
+    pub grid_v_max_v: f64,
+    /// Grid frequency window, lower end \[Hz\].
+    pub grid_f_min_hz: f64,
+    /// Grid frequency window, upper end \[Hz\].
+    pub grid_f_max_hz: f64,
+    /// Grid out-of-range ride-through \[s\].
+    pub ride_through_s: f64,
+    /// PLL unlocked ride-through \[s\].
+    pub pll_unlock_s: f64,
+    /// E2E errors allowed per window.
+    pub e2e_max_errors: u32,
+    /// E2E error window \[sampling periods\].
+    pub e2e_window_periods: u32,
+    /// Frozen-measurement window of v_s and v_o \[s\]; 0 = off.
+    pub stuck_s: f64,
+    /// Frozen-measurement window of i_s \[s\]; 0 = off.
+    pub stuck_current_s: f64,
+}
+
 /// A validated daemon configuration file.
 #[derive(Clone, Debug)]
 pub struct DaemonFile {
@@ -108,6 +154,10 @@ pub struct DaemonFile {
     pub rt: RtParams,
     /// `[bus]`.
     pub bus: BusParams,
+    /// `[supervisor]`.
+    pub supervisor: SupervisorParams,
+    /// `[protect]`.
+    pub protect: ProtectParams,
 }
 
 fn out_of_range(key: &str, value: impl ToString, range: impl Into<String>) -> ConfigError {
@@ -145,12 +195,166 @@ pub fn validate_daemon(raw: &RawFile, default_name: &str) -> Result<DaemonFile, 
     let daemon = daemon_params(&raw.daemon.clone().unwrap_or_default(), v1_peak)?;
     let rt = rt_params(&raw.rt.clone().unwrap_or_default())?;
     let bus = bus_params(&raw.bus.clone().unwrap_or_default())?;
+    let vo_ref = rig.controller.vo_ref_v;
+    let f_grid = rig.plant.grid.f_hz;
+    let supervisor =
+        supervisor_params(&raw.supervisor.clone().unwrap_or_default(), v1_peak, vo_ref)?;
+    let protect = protect_params(
+        &raw.protect.clone().unwrap_or_default(),
+        v1_peak,
+        vo_ref,
+        f_grid,
+        rig.controller.f_sample_hz,
+    )?;
+    if supervisor.precharge_v <= protect.vo_min_v {
+        return Err(out_of_range(
+            "supervisor.precharge_v",
+            supervisor.precharge_v,
+            format!("> protect.vo_min_v = {}", protect.vo_min_v),
+        ));
+    }
     Ok(DaemonFile {
         name: raw.name.clone().unwrap_or_else(|| default_name.to_string()),
         rig,
         daemon,
         rt,
         bus,
+        supervisor,
+        protect,
+    })
+}
+
+fn supervisor_params(
+    s: &RawSupervisor,
+    v1_peak: f64,
+    vo_ref: f64,
+) -> Result<SupervisorParams, ConfigError> {
+    let precharge_v = s.precharge_v.unwrap_or(0.9 * v1_peak);
+    let precharge_v = within("supervisor.precharge_v", precharge_v, 0.0, vo_ref)?;
+    let restarts = s.bus_off_restarts.unwrap_or(0);
+    if restarts > 100 {
+        return Err(out_of_range(
+            "supervisor.bus_off_restarts",
+            restarts,
+            "0 (latch) ..= 100",
+        ));
+    }
+    Ok(SupervisorParams {
+        precharge_v,
+        ramp_v_per_s: within(
+            "supervisor.ramp_v_per_s",
+            s.ramp_v_per_s.unwrap_or(1000.0),
+            1.0,
+            1e5,
+        )?,
+        safe_hold_s: within(
+            "supervisor.safe_hold_s",
+            s.safe_hold_s.unwrap_or(0.05),
+            0.0,
+            10.0,
+        )?,
+        bus_off_restarts: restarts,
+        restart_delay_s: within(
+            "supervisor.restart_delay_s",
+            s.restart_delay_s.unwrap_or(1.0),
+            0.0,
+            3600.0,
+        )?,
+    })
+}
+
+fn protect_params(
+    p: &RawProtect,
+    v1_peak: f64,
+    vo_ref: f64,
+    f_grid: f64,
+    f_sample: f64,
+) -> Result<ProtectParams, ConfigError> {
+    // The wire format's Samples ranges bound what can be measured at all.
+    let vo_max_v = within(
+        "protect.vo_max_v",
+        p.vo_max_v.unwrap_or(1.2 * vo_ref),
+        vo_ref * 1.01,
+        1300.0,
+    )?;
+    let vo_min_v = within(
+        "protect.vo_min_v",
+        p.vo_min_v.unwrap_or(0.8 * v1_peak),
+        0.0,
+        vo_ref * 0.99,
+    )?;
+    let i_max_a = within("protect.i_max_a", p.i_max_a.unwrap_or(25.0), 0.1, 65.0)?;
+    let v_min = within(
+        "protect.grid_v_min_pu",
+        p.grid_v_min_pu.unwrap_or(0.85),
+        0.0,
+        1.0,
+    )?;
+    let v_max = within(
+        "protect.grid_v_max_pu",
+        p.grid_v_max_pu.unwrap_or(1.15),
+        1.0,
+        2.0,
+    )?;
+    let f_min = within(
+        "protect.grid_f_min_hz",
+        p.grid_f_min_hz.unwrap_or(f_grid - 3.0),
+        0.5 * f_grid,
+        f_grid,
+    )?;
+    let f_max = within(
+        "protect.grid_f_max_hz",
+        p.grid_f_max_hz.unwrap_or(f_grid + 3.0),
+        f_grid,
+        1.5 * f_grid,
+    )?;
+    let window = p
+        .e2e_window_periods
+        .unwrap_or((0.1 * f_sample).round() as u32);
+    if !(10..=10_000_000).contains(&window) {
+        return Err(out_of_range(
+            "protect.e2e_window_periods",
+            window,
+            "10 ..= 10000000",
+        ));
+    }
+    let max_errors = p.e2e_max_errors.unwrap_or(window / 100);
+    if max_errors >= window || max_errors > 10_000 {
+        return Err(out_of_range(
+            "protect.e2e_max_errors",
+            max_errors,
+            format!("0 ..= 10000 and < protect.e2e_window_periods = {window}"),
+        ));
+    }
+    Ok(ProtectParams {
+        vo_max_v,
+        vo_min_v,
+        i_max_a,
+        grid_v_min_v: v_min * v1_peak,
+        grid_v_max_v: v_max * v1_peak,
+        grid_f_min_hz: f_min,
+        grid_f_max_hz: f_max,
+        ride_through_s: within(
+            "protect.ride_through_s",
+            p.ride_through_s.unwrap_or(1.0),
+            0.0,
+            60.0,
+        )?,
+        pll_unlock_s: within(
+            "protect.pll_unlock_s",
+            p.pll_unlock_s.unwrap_or(0.1),
+            0.0,
+            60.0,
+        )?,
+        e2e_max_errors: max_errors,
+        e2e_window_periods: window,
+        stuck_s: within("protect.stuck_s", p.stuck_s.unwrap_or(0.02), 0.0, 1.0)?,
+        stuck_current_s: within(
+            "protect.stuck_current_s",
+            p.stuck_current_s.unwrap_or(0.002),
+            0.0,
+            1.0,
+        )?,
     })
 }
 
@@ -362,5 +566,44 @@ mod tests {
         );
         let e = err("[bus]\nspeed = 1\n");
         assert!(e.contains("speed"), "{e}");
+        let e = err("[protect]\nvo_max_v = 390\n");
+        assert!(
+            e.contains("protect.vo_max_v") && e.contains("390") && e.contains("404"),
+            "{e}"
+        );
+        let e = err("[protect]\ni_max_a = 80\n");
+        assert!(e.contains("protect.i_max_a") && e.contains("65"), "{e}");
+        let e = err("[protect]\ne2e_window_periods = 100\ne2e_max_errors = 100\n");
+        assert!(
+            e.contains("protect.e2e_max_errors") && e.contains("100"),
+            "{e}"
+        );
+        let e = err("[supervisor]\nprecharge_v = 250\n");
+        assert!(
+            e.contains("supervisor.precharge_v") && e.contains("vo_min_v"),
+            "{e}"
+        );
+        let e = err("[supervisor]\nramp_v_per_s = 0\n");
+        assert!(
+            e.contains("supervisor.ramp_v_per_s") && e.contains("1 ..="),
+            "{e}"
+        );
+        let e = err("[protect]\nvo_limit = 1\n");
+        assert!(e.contains("vo_limit"), "{e}");
+    }
+
+    #[test]
+    fn protection_defaults_follow_the_rig() {
+        let f = parse_daemon_str(BASE, "t").expect("valid");
+        let peak = 230.0 * 2f64.sqrt();
+        let p = f.protect;
+        assert!((p.vo_max_v - 480.0).abs() < 1e-9);
+        assert!((p.vo_min_v - 0.8 * peak).abs() < 1e-9);
+        assert!((p.grid_v_min_v - 0.85 * peak).abs() < 1e-9);
+        assert_eq!((p.grid_f_min_hz, p.grid_f_max_hz), (47.0, 53.0));
+        // 0.1 s at 20 kHz, 1 % of it.
+        assert_eq!((p.e2e_window_periods, p.e2e_max_errors), (2000, 20));
+        assert!((f.supervisor.precharge_v - 0.9 * peak).abs() < 1e-9);
+        assert_eq!(f.supervisor.bus_off_restarts, 0);
     }
 }

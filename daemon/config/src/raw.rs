@@ -33,6 +33,12 @@ pub struct RawFile {
     /// The daemon's CAN bus (`vscd`).
     #[serde(default)]
     pub bus: Option<RawBus>,
+    /// `[supervisor]` (daemon only).
+    #[serde(default)]
+    pub supervisor: Option<RawSupervisor>,
+    /// `[protect]` (daemon only).
+    #[serde(default)]
+    pub protect: Option<RawProtect>,
 }
 
 /// `[daemon]`: identity, run length and the `--emulate` sequence of `vscd`.
@@ -153,6 +159,59 @@ impl Default for RawBus {
             can_timeout_periods: d_can_timeout_periods(),
         }
     }
+}
+
+/// `[supervisor]`: start-up, ramp, safe state and restart policy of `vscd`.
+/// Absent keys take defaults derived from the rig (see `config/README.md`).
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSupervisor {
+    /// Bus voltage above which WaitGrid may go on to Ramp \[V\]; default
+    /// 0.9 x the grid peak.
+    pub precharge_v: Option<f64>,
+    /// Rate of the Vo_ref ramp from the rectified peak to its setpoint \[V/s\].
+    pub ramp_v_per_s: Option<f64>,
+    /// How long PWM-off Duty frames are sent every period after a trip and
+    /// on shutdown \[s\].
+    pub safe_hold_s: Option<f64>,
+    /// Automatic restarts after a bus-off (0 = latch like every other fault).
+    pub bus_off_restarts: Option<u32>,
+    /// Healthy bus time before an automatic bus-off restart \[s\].
+    pub restart_delay_s: Option<f64>,
+}
+
+/// `[protect]`: trip thresholds of `vscd`'s protections. Absent keys take
+/// defaults derived from the rig (see `config/README.md`).
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawProtect {
+    /// DC overvoltage trip \[V\]; default 1.2 x Vo_ref.
+    pub vo_max_v: Option<f64>,
+    /// DC undervoltage trip in Ramp and Run \[V\]; default 0.8 x the grid peak.
+    pub vo_min_v: Option<f64>,
+    /// Overcurrent trip on |i_s| \[A\], acting on the same tick.
+    pub i_max_a: Option<f64>,
+    /// Lowest grid amplitude (PLL V1) \[per unit of the nominal peak\].
+    pub grid_v_min_pu: Option<f64>,
+    /// Highest grid amplitude \[per unit\].
+    pub grid_v_max_pu: Option<f64>,
+    /// Lowest grid frequency (PLL) \[Hz\].
+    pub grid_f_min_hz: Option<f64>,
+    /// Highest grid frequency \[Hz\].
+    pub grid_f_max_hz: Option<f64>,
+    /// Time the grid may stay out of range before a grid trip \[s\].
+    pub ride_through_s: Option<f64>,
+    /// Time the PLL may stay unlocked in Ramp or Run before a trip \[s\].
+    pub pll_unlock_s: Option<f64>,
+    /// E2E errors (CRC, repeated, sequence) allowed per window.
+    pub e2e_max_errors: Option<u32>,
+    /// Length of the E2E error window \[sampling periods\].
+    pub e2e_window_periods: Option<u32>,
+    /// A measurement frozen (bit-identical) this long while it must move
+    /// is a sensor fault \[s\]; 0 = off.
+    pub stuck_s: Option<f64>,
+    /// The same for i_s, which moves faster \[s\]; 0 = off.
+    pub stuck_current_s: Option<f64>,
 }
 
 /// `[plant]`: the converter and the grid.

@@ -221,6 +221,9 @@ pub struct Rig {
     pub plant: PlantParams,
 }
 
+/// Highest DC-bus reference \[V\].
+pub const MAX_VO_REF_V: f64 = 1000.0;
+
 /// Validate `[plant]` and `[control]`.
 pub fn validate_rig(plant: &RawPlant, control: &RawControl) -> Result<Rig, ConfigError> {
     let grid = grid_params(plant)?;
@@ -231,11 +234,15 @@ pub fn validate_rig(plant: &RawPlant, control: &RawControl) -> Result<Rig, Confi
         co: positive("plant.co_f", plant.co_f)?,
         grid_freq_hz: grid.f_hz,
     };
-    if dc_plant.vo_ref <= v1_peak {
+    // Upper bound: the wire format carries v_o up to 1310.7 V, and the
+    // overvoltage trip (default 1.2 x Vo_ref) must fit below that.
+    if dc_plant.vo_ref <= v1_peak || dc_plant.vo_ref > MAX_VO_REF_V {
         return Err(out_of_range(
             "control.vo_ref_v",
             dc_plant.vo_ref,
-            format!("> the grid peak sqrt(2) * plant.grid_rms_v = {v1_peak:.2} V"),
+            format!(
+                "> the grid peak sqrt(2) * plant.grid_rms_v = {v1_peak:.2} V and <= {MAX_VO_REF_V} V"
+            ),
         ));
     }
     let design_spec = design_spec(control, dc_plant)?;

@@ -19,14 +19,12 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
 use std::time::{Duration, Instant};
 
-use ringbuf::HeapRb;
-use ringbuf::traits::Split;
 use vsc_bus::{Bus, LoopbackBus};
 use vsc_config::daemon::Timing;
 use vsc_control::Controller;
 use vsc_proto::{Counter, Samples, encode};
 use vscd::deadline::Group;
-use vscd::r#loop::{Live, Record, RtLoop};
+use vscd::r#loop::{Live, Queues, RtLoop};
 use vscd::rt::{Clock, setup};
 
 fn arg<T: std::str::FromStr>(args: &[String], name: &str, default: T) -> T {
@@ -70,12 +68,12 @@ fn main() -> std::process::ExitCode {
         let report = setup(&rt);
         // No consumer: once the ring is full, records are counted as dropped
         // (a failed try_push), which costs the loop nothing more.
-        let (prod, _cons) = HeapRb::<Record>::new(1 << 12).split();
+        let (queues, _taps) = Queues::new(1 << 12, 64, 8);
         let mut l = RtLoop::new(
             daemon_end,
             ctl,
             cfg,
-            prod,
+            queues,
             Arc::new(Live::default()),
             Clock::new(),
         );

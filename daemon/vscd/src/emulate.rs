@@ -14,7 +14,9 @@
 //! The emulator runs on its own thread (realtime clock by default,
 //! `--lockstep` for deterministic runs). In lockstep, wall-clock timeouts
 //! would only add nondeterminism, so the CAN timeout and the PWM watchdog
-//! are stretched to seconds and overruns never fault.
+//! are stretched to seconds and overruns never fault. In realtime they are
+//! at least 100 ms: both ends share one process, and a stall of it (this
+//! shared box has 10-16 ms ones) is not a lost bus; both faults latch.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
@@ -27,13 +29,15 @@ use vsc_plant::Load;
 pub use vsc_emu::sequence::{SeqEvent, Sequencer, StageSide, acting_sample, paper_sequence};
 
 use crate::config::Settings;
-use crate::session::{self, RunReport, SessionError, SessionOptions};
+use crate::session::{self, RunReport, SessionError, SessionOptions, Signals};
 use crate::summary::StepEvent;
 
 /// Frames each direction of the in-process bus queues.
 const LOOPBACK_CAPACITY: usize = 1024;
 /// Lockstep: wall-clock timeouts long enough never to fire on a loaded box.
 const LOCKSTEP_TIMEOUT_NS: u64 = 2_000_000_000;
+/// Realtime: the shortest CAN timeout and stage PWM watchdog (both latch).
+const REALTIME_MIN_TIMEOUT_NS: u64 = 100_000_000;
 
 /// Options of an `--emulate` run.
 #[derive(Clone, Copy, Debug)]
@@ -53,11 +57,11 @@ pub struct EmulateReport {
     pub emu: EmuStats,
 }
 
-/// Runs the daemon against the emulator; `term` is the signal flag.
+/// Runs the daemon against the emulator; `signals` are the process's signal flags.
 pub fn run(
     settings: &Settings,
     opts: EmulateOptions,
-    term: Arc<AtomicBool>,
+    signals: Signals,
 ) -> Result<EmulateReport, SessionError> {
     let mut settings = settings.clone();
     let f = &mut settings.file;
@@ -70,6 +74,11 @@ pub fn run(
         f.rt.overrun_limit = 0;
         pwm_timeout_ns = LOCKSTEP_TIMEOUT_NS;
         timeout_override = Some(LOCKSTEP_TIMEOUT_NS);
+    } else if pwm_timeout_ns < REALTIME_MIN_TIMEOUT_NS {
+        // Stage and daemon share this machine: a scheduling stall of the
+        // process (10-16 ms seen here) is not a lost bus.
+        pwm_timeout_ns = REALTIME_MIN_TIMEOUT_NS;
+        timeout_override = Some(REALTIME_MIN_TIMEOUT_NS);
     }
     let dt = 1.0 / f.rig.controller.f_sample_hz;
     let duration = f.daemon.emulate_duration_s();
@@ -121,7 +130,7 @@ pub fn run(
         timeout_ns: timeout_override,
         duration_s: None,
     };
-    let result = session::run(&settings, daemon_end, stop, term, &sopts, |seq_now| {
+    let result = session::run(&settings, daemon_end, stop, signals, &sopts, |seq_now| {
         // The status line's notion of "t" is the stage's sample time.
         seq_now as f64 * dt
     });

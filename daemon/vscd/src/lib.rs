@@ -10,8 +10,10 @@
 //!   absolute-time clock;
 //! - [`deadline`]: the pure deadline monitor (latency / execution / response
 //!   histograms, overruns skipped not bunched, stale samples);
-//! - [`r#loop`]: the RT loop itself (decode + E2E -> controller -> encode ->
-//!   send), timer or sample paced;
+//! - [`supervisor`]: the pure state machine and protections (WaitGrid ->
+//!   Ramp -> Run -> Fault, latched) the loop steps every tick;
+//! - [`r#loop`]: the RT loop itself (decode + E2E -> controller ->
+//!   supervisor -> encode -> send), timer or sample paced;
 //! - [`session`]: the threads around the loop (recorder, status line, stop);
 //! - [`emulate`]: `--emulate`: the emulated stage and the paper's sequence
 //!   in the same process;
@@ -24,11 +26,16 @@ pub mod config;
 pub mod deadline;
 pub mod emulate;
 pub mod r#loop;
+pub mod notify;
 pub mod record_csv;
 pub mod rig;
 pub mod rt;
 pub mod session;
 pub mod summary;
+pub mod supervisor;
+
+/// Exit code of a run that stopped while a fault was latched.
+pub const EXIT_LATCHED_FAULT: u8 = 4;
 
 /// Top-level failure of a `vscd` run.
 #[derive(Debug, thiserror::Error)]

@@ -14,22 +14,29 @@
 //!   controller's discrete time stays the daemon's clock; older samples
 //!   superseded in the same period are counted stale too.
 //!
-//! State: Init (no sample yet) -> Syncing (PLL locking, PWM off) -> Running
-//! (loops enabled once the PLL reports lock). A CAN timeout (no fresh
-//! sample for `can_timeout_periods`) or `overrun_limit` consecutive overruns
-//! is a Fault: PWM commanded off, loops disabled; fresh on-time samples
-//! bring it back to Syncing. On stop the loop sends PWM-off Duty frames.
+//! States and protections are the [`Supervisor`]'s (pure, stepped on every
+//! tick after the controller): Init -> WaitGrid -> Ramp -> Run, and Fault,
+//! latched until a [`Command::ResetFault`]. The loop adds what only it can
+//! see: the CAN timeout (no fresh sample for `can_timeout_periods`, checked
+//! on every wake-up, not only on ticks) and bus-off. A tick whose sample
+//! trips a protection already sends PWM off. On entry to Fault, and on
+//! stop, the loop sends PWM-off Duty frames at least once per period for
+//! `safe_hold_ns`, whether samples arrive or not; on stop it keeps answering
+//! samples (PWM off) for that time, then sends a `shutdown` DaemonStatus.
+//!
+//! Commands arrive through an SPSC ring and are applied at a voltage-loop
+//! tick boundary (before the tick whose DC-bus loop runs).
 //!
 //! RT rules, after [`RtLoop::new`]: no allocation, no locks, no formatting
-//! or logging, no syscalls but the bus and the clock. Records go to a
-//! preallocated SPSC ring (`ringbuf`) drained by a non-RT thread; the live
-//! figures are relaxed atomics in [`Live`].
+//! or logging, no syscalls but the bus and the clock. Records and
+//! transitions go to preallocated SPSC rings (`ringbuf`) drained by a
+//! non-RT thread; the live figures are relaxed atomics in [`Live`].
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering::Relaxed};
 
-use ringbuf::HeapProd;
-use ringbuf::traits::Producer;
+use ringbuf::traits::{Consumer, Producer};
+use ringbuf::{HeapCons, HeapProd};
 use vsc_bus::{Bus, BusError, RxFrame};
 use vsc_config::daemon::Timing;
 use vsc_control::Controller;
@@ -40,6 +47,61 @@ use vsc_proto::{
 
 use crate::deadline::{DeadlineMonitor, Group, Pacer, TickTimes};
 use crate::rt::Clock;
+use crate::supervisor::{Command, Limits, Observation, Supervisor, Transition};
+
+/// A supervisor transition with the loop's time and sample number.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Event {
+    /// When \[ns, CLOCK_MONOTONIC\].
+    pub t_ns: u64,
+    /// Sample sequence number at the time.
+    pub seq: u64,
+    /// What happened.
+    pub transition: Transition,
+}
+
+/// The RT loop's ends of its queues.
+pub struct Queues {
+    /// Per-tick records out.
+    pub records: HeapProd<Record>,
+    /// Supervisor transitions out.
+    pub events: HeapProd<Event>,
+    /// Commands in.
+    pub commands: HeapCons<Command>,
+}
+
+/// The other (non-RT) ends of the loop's queues.
+pub struct Taps {
+    /// Per-tick records.
+    pub records: HeapCons<Record>,
+    /// Supervisor transitions.
+    pub events: HeapCons<Event>,
+    /// Commands to the loop.
+    pub commands: HeapProd<Command>,
+}
+
+impl Queues {
+    /// Allocates the three rings (capacities in items).
+    pub fn new(records: usize, events: usize, commands: usize) -> (Queues, Taps) {
+        use ringbuf::HeapRb;
+        use ringbuf::traits::Split;
+        let (rp, rc) = HeapRb::<Record>::new(records).split();
+        let (ep, ec) = HeapRb::<Event>::new(events).split();
+        let (cp, cc) = HeapRb::<Command>::new(commands).split();
+        (
+            Queues {
+                records: rp,
+                events: ep,
+                commands: cc,
+            },
+            Taps {
+                records: rc,
+                events: ec,
+                commands: cp,
+            },
+        )
+    }
+}
 
 /// One tick's record for the summary (fixed size, `Copy`).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -68,6 +130,9 @@ pub struct Record {
 pub struct Live {
     /// Ticks run.
     pub ticks: AtomicU64,
+    /// Loop iterations (ticks and waits): advances while the RT thread is
+    /// alive, with or without samples (the systemd watchdog follows it).
+    pub heartbeat: AtomicU64,
     /// Latest sample receive time \[ns\].
     pub t_ns: AtomicU64,
     /// Latest sample sequence number.
@@ -127,6 +192,10 @@ pub struct LoopConfig {
     pub voltage_divider: u32,
     /// Grid nominal frequency \[Hz\] (for the status average window).
     pub grid_freq_hz: f64,
+    /// Supervisor thresholds.
+    pub limits: Limits,
+    /// PWM-off hold after a trip and on stop \[ns\].
+    pub safe_hold_ns: u64,
 }
 
 /// Why the loop ended abnormally.
@@ -154,15 +223,24 @@ pub struct LoopOutcome {
     pub records_dropped: u64,
     /// Faults seen during the run (union).
     pub faults_seen: Faults,
+    /// Latched faults when the stop came.
+    pub latched_at_stop: Faults,
+    /// State when the stop came.
+    pub state_at_stop: DaemonState,
+    /// Transitions lost because the event ring was full.
+    pub events_dropped: u64,
+    /// PWM-off Duty frames sent by the safe-state hold (outside ticks).
+    pub hold_frames: u64,
     /// The bus error that ended the loop, if one did.
     pub error: Option<LoopError>,
 }
 
+/// Period of the DaemonStatus heartbeat \[ns\] (100 Hz).
+pub const STATUS_PERIOD_NS: u64 = 10_000_000;
+
 /// Consecutive bus errors after which the loop gives up (a closed peer is
 /// immediate).
 const MAX_BUS_ERRORS_IN_A_ROW: u32 = 1000;
-/// PWM-off Duty frames sent on stop.
-const STOP_FRAMES: u32 = 3;
 
 /// The loop's state; everything is allocated in [`RtLoop::new`].
 pub struct RtLoop<B: Bus> {
@@ -173,17 +251,22 @@ pub struct RtLoop<B: Bus> {
     monitor: Box<DeadlineMonitor>,
     e2e: E2eReceiver,
     rec: HeapProd<Record>,
+    events: HeapProd<Event>,
+    commands: HeapCons<Command>,
     live: Arc<Live>,
-    state: DaemonState,
-    faults: Faults,
+    sup: Supervisor,
     faults_seen: Faults,
+    events_dropped: u64,
+    hold_until_ns: u64,
+    next_hold_ns: u64,
+    hold_frames: u64,
     seq: u64,
     started: bool,
     last_counter: Counter,
     tx_duty: Counter,
     tx_status: Counter,
     ticks: u64,
-    status_every: u64,
+    next_status_ns: u64,
     vo_avg: f64,
     avg_alpha: f64,
     decode_errors: u64,
@@ -202,7 +285,7 @@ impl<B: Bus> RtLoop<B> {
         bus: B,
         ctl: Controller,
         cfg: LoopConfig,
-        rec: HeapProd<Record>,
+        queues: Queues,
         live: Arc<Live>,
         clock: Clock,
     ) -> Self {
@@ -219,18 +302,23 @@ impl<B: Bus> RtLoop<B> {
             clock,
             monitor: Box::new(DeadlineMonitor::new(cfg.period_ns)),
             e2e: E2eReceiver::new(MsgKind::Samples, e2e_cfg, now),
-            rec,
+            rec: queues.records,
+            events: queues.events,
+            commands: queues.commands,
             live,
-            state: DaemonState::Init,
-            faults: Faults::NONE,
+            sup: Supervisor::new(cfg.limits),
             faults_seen: Faults::NONE,
+            events_dropped: 0,
+            hold_until_ns: 0,
+            next_hold_ns: 0,
+            hold_frames: 0,
             seq: 0,
             started: false,
             last_counter: Counter::ZERO,
             tx_duty: Counter::ZERO,
             tx_status: Counter::ZERO,
             ticks: 0,
-            status_every: (10_000_000 / cfg.period_ns.max(1)).max(1),
+            next_status_ns: now,
             vo_avg: 0.0,
             avg_alpha: (period_s / tau).min(1.0),
             decode_errors: 0,
@@ -249,16 +337,22 @@ impl<B: Bus> RtLoop<B> {
         &self.ctl
     }
 
-    /// Runs until `stop` is set or the bus fails; then commands PWM off and
-    /// returns the statistics.
+    /// Runs until `stop` is set or the bus fails; then holds the safe state
+    /// (see the module documentation) and returns the statistics.
     pub fn run(mut self, stop: &AtomicBool) -> LoopOutcome {
-        self.set_state(DaemonState::Init);
+        self.publish_state();
         let error = match self.cfg.timing {
             Timing::Sample => self.run_sample(stop),
             Timing::Timer => self.run_timer(stop),
         };
-        self.shutdown();
+        let state_at_stop = self.sup.state();
+        let latched_at_stop = self.sup.latched();
+        self.shutdown(error.is_none());
         LoopOutcome {
+            latched_at_stop,
+            state_at_stop,
+            events_dropped: self.events_dropped,
+            hold_frames: self.hold_frames,
             monitor: self.monitor,
             ticks: self.ticks,
             e2e: *self.e2e.counters(),
@@ -297,6 +391,11 @@ impl<B: Bus> RtLoop<B> {
         &self.monitor
     }
 
+    /// The supervisor.
+    pub fn supervisor(&self) -> &Supervisor {
+        &self.sup
+    }
+
     fn run_sample(&mut self, stop: &AtomicBool) -> Option<LoopError> {
         while !stop.load(Relaxed) {
             if let Err(e) = self.sample_step() {
@@ -308,8 +407,12 @@ impl<B: Bus> RtLoop<B> {
 
     /// Waits (at most 1 ms, so `stop` is seen) for a frame; ticks on a fresh sample.
     fn sample_step(&mut self) -> Result<(), LoopError> {
+        self.live.heartbeat.fetch_add(1, Relaxed);
         let now = self.clock.now_ns();
-        let wait = self.cfg.timeout_ns.min(1_000_000);
+        let mut wait = self.cfg.timeout_ns.min(1_000_000);
+        if now < self.hold_until_ns {
+            wait = wait.min(self.cfg.period_ns);
+        }
         match self.bus.recv_until(now + wait) {
             Ok(Some(rx)) => {
                 self.bus_ok();
@@ -333,6 +436,7 @@ impl<B: Bus> RtLoop<B> {
             Err(e) => self.bus_err(e)?,
         }
         self.check_timeout();
+        self.service_periodic();
         Ok(())
     }
 
@@ -348,6 +452,7 @@ impl<B: Bus> RtLoop<B> {
     /// Sleeps to the next period boundary, drains the bus and ticks on the
     /// newest fresh sample (or counts a stale tick).
     fn timer_step(&mut self) -> Result<(), LoopError> {
+        self.live.heartbeat.fetch_add(1, Relaxed);
         let period = self.cfg.period_ns;
         let mut pacer = match self.pacer {
             Some(p) => p,
@@ -378,6 +483,7 @@ impl<B: Bus> RtLoop<B> {
         }
         self.pacer = Some(pacer);
         self.check_timeout();
+        self.service_periodic();
         drained
     }
 
@@ -413,6 +519,10 @@ impl<B: Bus> RtLoop<B> {
         let status = self.e2e.check(&rx.frame, rx.t_rx_ns);
         if !status.is_usable() {
             self.live.rx_errors.fetch_add(1, Relaxed);
+            let total = self.e2e.counters().errors();
+            if let Some(t) = self.sup.rx_errors(total) {
+                self.on_transition(t);
+            }
             return;
         }
         let Ok(Message::Samples(s)) = decode(&rx.frame, self.cfg.base) else {
@@ -432,11 +542,14 @@ impl<B: Bus> RtLoop<B> {
 
     /// One control tick on sample `s`; `due` is when it should have started.
     fn tick(&mut self, rx: &RxFrame, s: &vsc_proto::Samples, due: u64, start: u64) -> TickTimes {
-        if self.state == DaemonState::Init
-            || (self.state == DaemonState::Fault && self.faults.is_empty())
-        {
-            self.ctl.reset();
-            self.set_state(DaemonState::WaitGrid);
+        let divider = u64::from(self.cfg.voltage_divider.max(1));
+        if self.ticks.is_multiple_of(divider) {
+            // A voltage-loop tick boundary: commands act here.
+            while let Some(c) = self.commands.try_pop() {
+                if let Some(t) = self.sup.command(c) {
+                    self.on_transition(t);
+                }
+            }
         }
         let d = self.ctl.step(&vsc_control::Samples {
             v_s: s.v_s,
@@ -444,14 +557,32 @@ impl<B: Bus> RtLoop<B> {
             v_o: s.v_o,
         });
         let st = self.ctl.internals();
-        if self.state == DaemonState::WaitGrid && st.locked && !st.enabled {
-            self.ctl.set_enabled(true);
-            self.set_state(DaemonState::Running);
+        let v = self.sup.on_tick(&Observation {
+            v_s: s.v_s,
+            is_ref: st.is_ref,
+            ip_ref: st.ip_ref,
+            v_o: s.v_o,
+            i_s: s.i_s,
+            pll_locked: st.locked,
+            v1: st.v1,
+            f_hz: st.omega / core::f64::consts::TAU,
+            stage_fault: s.stage_fault,
+            e2e_errors: self.e2e.counters().errors(),
+            consecutive_overruns: self.consecutive_overruns,
+        });
+        if v.reset_controller {
+            self.ctl.reset();
+        }
+        self.ctl.set_enabled(v.enable);
+        self.ctl.set_vo_ref(v.vo_ref);
+        if let Some(t) = v.transition {
+            self.on_transition(t);
         }
         let counter = Counter::new(rx.frame.counter()).unwrap_or(Counter::ZERO);
+        let pwm = d.enable && v.pwm;
         let duty = Duty {
-            modulation: d.m,
-            pwm_enable: d.enable && self.state == DaemonState::Running,
+            modulation: if pwm { d.m } else { 0.0 },
+            pwm_enable: pwm,
             sample_counter: counter,
         };
         let f = encode(&duty, self.tx_duty, self.cfg.base).frame;
@@ -463,19 +594,22 @@ impl<B: Bus> RtLoop<B> {
             }
         }
         let sent = self.clock.now_ns();
-        if self
-            .rec
-            .try_push(Record {
-                seq: self.seq,
-                t_rx_ns: rx.t_rx_ns,
-                v_s: s.v_s,
-                i_s: s.i_s,
-                v_o: s.v_o,
-                ip_ref: st.ip_ref,
-                m: duty.modulation,
-                state: self.state.raw(),
-            })
-            .is_err()
+        // The hold only fills periods without a tick's Duty.
+        self.next_hold_ns = sent.saturating_add(self.cfg.period_ns);
+        if self.sup.state() != DaemonState::Shutdown
+            && self
+                .rec
+                .try_push(Record {
+                    seq: self.seq,
+                    t_rx_ns: rx.t_rx_ns,
+                    v_s: s.v_s,
+                    i_s: s.i_s,
+                    v_o: s.v_o,
+                    ip_ref: st.ip_ref,
+                    m: duty.modulation,
+                    state: self.sup.state().raw(),
+                })
+                .is_err()
         {
             self.records_dropped += 1;
             self.live
@@ -483,9 +617,7 @@ impl<B: Bus> RtLoop<B> {
                 .store(self.records_dropped, Relaxed);
         }
         self.ticks += 1;
-        if self.ticks.is_multiple_of(self.status_every) {
-            self.send_status();
-        }
+
         self.vo_avg = if self.ticks == 1 {
             s.v_o
         } else {
@@ -517,12 +649,6 @@ impl<B: Bus> RtLoop<B> {
         l.wake_max_ns.store(base.wake.max_ns, Relaxed);
         l.overruns.store(base.overruns, Relaxed);
         l.stale.store(self.monitor.stale_samples, Relaxed);
-        let limit = u64::from(self.cfg.overrun_limit);
-        if limit > 0 && self.consecutive_overruns >= limit {
-            self.raise(Faults::DEADLINE_OVERRUN);
-        } else if missed == 0 && self.faults.contains(Faults::DEADLINE_OVERRUN) {
-            self.clear(Faults::DEADLINE_OVERRUN);
-        }
     }
 
     fn check_timeout(&mut self) {
@@ -531,38 +657,68 @@ impl<B: Bus> RtLoop<B> {
         }
         let now = self.clock.now_ns();
         if self.e2e.check_timeout(now) {
-            self.raise(Faults::CAN_TIMEOUT);
-        } else if self.faults.contains(Faults::CAN_TIMEOUT) {
-            self.clear(Faults::CAN_TIMEOUT);
+            self.trip(Faults::CAN_TIMEOUT);
         }
     }
 
-    fn raise(&mut self, f: Faults) {
-        if !self.faults.contains(f) {
-            self.faults.insert(f);
-            self.faults_seen.insert(f);
-            self.live
-                .faults
-                .store(u64::from(self.faults.bits()), Relaxed);
+    /// A trip the loop detected itself (CAN timeout, bus-off).
+    fn trip(&mut self, f: Faults) {
+        if let Some(t) = self.sup.trip(f) {
+            self.on_transition(t);
         }
-        if self.state != DaemonState::Fault {
+    }
+
+    /// Publishes a transition; entering Fault (or Stop) starts the hold.
+    fn on_transition(&mut self, t: Transition) {
+        let now = self.clock.now_ns();
+        self.faults_seen.insert(t.latched);
+        if t.from != t.to && matches!(t.to, DaemonState::Fault | DaemonState::Shutdown) {
             self.ctl.set_enabled(false);
-            self.set_state(DaemonState::Fault);
-            // Command PWM off at once, not at the next sample.
+            self.ctl.reset();
+            self.hold_until_ns = now.saturating_add(self.cfg.safe_hold_ns);
+            // PWM off at once, not at the next sample.
             self.send_pwm_off();
+            self.hold_frames += 1;
+            self.next_hold_ns = now.saturating_add(self.cfg.period_ns);
+        }
+        let ev = Event {
+            t_ns: now,
+            seq: self.seq,
+            transition: t,
+        };
+        if self.events.try_push(ev).is_err() {
+            self.events_dropped += 1;
+        }
+        self.publish_state();
+        // The stage and the rig learn of a state change at once.
+        if t.from != t.to && t.to != DaemonState::Shutdown {
+            self.send_status();
+            self.next_status_ns = now.saturating_add(STATUS_PERIOD_NS);
         }
     }
 
-    fn clear(&mut self, f: Faults) {
-        self.faults.remove(f);
+    fn publish_state(&self) {
+        self.live.state.store(self.sup.state().raw(), Relaxed);
         self.live
             .faults
-            .store(u64::from(self.faults.bits()), Relaxed);
+            .store(u64::from(self.sup.latched().bits()), Relaxed);
     }
 
-    fn set_state(&mut self, s: DaemonState) {
-        self.state = s;
-        self.live.state.store(s.raw(), Relaxed);
+    /// The DaemonStatus heartbeat every [`STATUS_PERIOD_NS`], ticks or not
+    /// (in Shutdown the one `shutdown` status goes out at the end of the
+    /// hold: a stage may stop on it); then, during the hold, a PWM-off Duty
+    /// in every period that had no tick.
+    fn service_periodic(&mut self) {
+        let now = self.clock.now_ns();
+        if now >= self.next_status_ns && self.sup.state() != DaemonState::Shutdown {
+            self.send_status();
+            self.next_status_ns = now.saturating_add(STATUS_PERIOD_NS);
+        }
+        if now < self.hold_until_ns && now >= self.next_hold_ns {
+            self.send_pwm_off();
+            self.hold_frames += 1;
+            self.next_hold_ns = now.saturating_add(self.cfg.period_ns);
+        }
     }
 
     fn send_pwm_off(&mut self) {
@@ -580,8 +736,8 @@ impl<B: Bus> RtLoop<B> {
 
     fn send_status(&mut self) {
         let st = DaemonStatus {
-            state: self.state,
-            faults: self.faults,
+            state: self.sup.state(),
+            faults: self.sup.latched(),
             sample_rx_errors: self.e2e.counters().errors() as u16,
             deadline_misses: self.monitor.group(Group::Base).missed_periods as u16,
         };
@@ -592,20 +748,28 @@ impl<B: Bus> RtLoop<B> {
         }
     }
 
-    fn shutdown(&mut self) {
-        self.ctl.set_enabled(false);
-        self.set_state(DaemonState::Shutdown);
-        for _ in 0..STOP_FRAMES {
-            self.send_pwm_off();
+    /// Stop: PWM off, then `safe_hold_ns` of answering samples with PWM
+    /// off and PWM-off frames every period (when the bus still works), then
+    /// the `shutdown` status.
+    fn shutdown(&mut self, bus_alive: bool) {
+        if let Some(t) = self.sup.stop() {
+            self.on_transition(t);
         }
+        while bus_alive && self.clock.now_ns() < self.hold_until_ns {
+            let r = match self.cfg.timing {
+                Timing::Sample => self.sample_step(),
+                Timing::Timer => self.timer_step(),
+            };
+            if r.is_err() {
+                break;
+            }
+        }
+        self.send_pwm_off();
         self.send_status();
     }
 
     fn bus_ok(&mut self) {
         self.bus_errors_in_a_row = 0;
-        if self.faults.contains(Faults::BUS_OFF) {
-            self.clear(Faults::BUS_OFF);
-        }
     }
 
     fn bus_err(&mut self, e: BusError) -> Result<(), LoopError> {
@@ -617,7 +781,7 @@ impl<B: Bus> RtLoop<B> {
                 Err(LoopError::Bus(e))
             }
             BusError::BusOff => {
-                self.raise(Faults::BUS_OFF);
+                self.trip(Faults::BUS_OFF);
                 Ok(())
             }
             _ if self.bus_errors_in_a_row >= MAX_BUS_ERRORS_IN_A_ROW => Err(LoopError::Bus(e)),

@@ -11,12 +11,14 @@
 //!   samples (the daemon must have seen the stage's first sample);
 //! - `--json FILE` also writes the summary as JSON.
 //!
-//! Exit codes: 0 ok, 2 configuration error, 3 bus error, 1 other.
+//! Exit codes: 0 ok, 1 other, 2 configuration error, 3 bus error, 4 stopped
+//! (SIGINT/SIGTERM or end of run) while a fault was latched.
+//!
+//! Signals: SIGINT/SIGTERM stop the run (safe state first, then the
+//! summary); SIGUSR1 asks the supervisor to reset a latched fault.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 
 use clap::Parser;
 use vscd::{Error, config, emulate, rig, session};
@@ -92,6 +94,16 @@ fn fail(e: &Error) -> ExitCode {
     ExitCode::from(e.exit_code() as u8)
 }
 
+/// A line for a run that stopped with a fault latched (exit code 4), else `None`.
+fn stop_state(o: &vscd::r#loop::LoopOutcome) -> Option<String> {
+    (o.state_at_stop == vsc_proto::DaemonState::Fault).then(|| {
+        format!(
+            "vscd: stopped with a latched fault: {}",
+            o.latched_at_stop.names().collect::<Vec<_>>().join(", ")
+        )
+    })
+}
+
 fn write_record(path: Option<&std::path::Path>, records: &[vscd::r#loop::Record]) {
     let Some(path) = path else { return };
     if let Err(e) = std::fs::write(path, vscd::record_csv::to_csv(records)) {
@@ -137,27 +149,28 @@ fn main() -> ExitCode {
         }
         settings.file.rt.priority = (p > 0).then_some(p);
     }
-    let term = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        if let Err(e) = signal_hook::flag::register(sig, Arc::clone(&term)) {
-            eprintln!("vscd: error: cannot install the signal handler: {e}");
+    let signals = match session::Signals::install() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("vscd: error: cannot install the signal handlers: {e}");
             return ExitCode::from(1);
         }
-    }
+    };
     let status = !cli.quiet;
     let summary = if cli.emulate {
         let opts = emulate::EmulateOptions {
             lockstep: cli.lockstep,
             status,
         };
-        emulate::run(&settings, opts, term).map(|r| {
+        emulate::run(&settings, opts, signals).map(|r| {
             write_record(cli.record.as_deref(), &r.run.records);
             write_json(cli.json.as_deref(), r.run.summary.as_ref());
             let mut s = r.run.summary.map(|s| s.to_string()).unwrap_or_default();
             if r.run.interrupted {
                 s.push_str("  stopped early by SIGINT/SIGTERM\n");
             }
-            format!(
+            let end = stop_state(&r.run.outcome);
+            let text = format!(
                 "{s}  emulator: {} periods, plant time {:.3} s, {} duty ok, {} stale, {} bad, {} PWM watchdog trips, {} overruns, {} commands applied, max v_o {:.1} V\n",
                 r.emu.periods,
                 r.emu.plant_time_s,
@@ -168,14 +181,15 @@ fn main() -> ExitCode {
                 r.emu.overruns,
                 r.emu.commands_applied,
                 r.emu.max_vo_v
-            )
+            );
+            (text, end)
         })
     } else {
         let iface = cli
             .interface
             .clone()
             .unwrap_or_else(|| settings.file.bus.interface.clone());
-        rig::run(&settings, &iface, term, status).map(|mut r| {
+        rig::run(&settings, &iface, signals, status).map(|mut r| {
             if cli.stage_sequence {
                 r.finish(&settings, &stage_steps(&settings));
             }
@@ -185,13 +199,20 @@ fn main() -> ExitCode {
             if r.interrupted {
                 s.push_str("  stopped by SIGINT/SIGTERM\n");
             }
-            s
+            let end = stop_state(&r.outcome);
+            (s, end)
         })
     };
     match summary {
-        Ok(s) => {
+        Ok((s, end)) => {
             print!("{s}");
-            ExitCode::SUCCESS
+            match end {
+                Some(line) => {
+                    eprintln!("{line}");
+                    ExitCode::from(vscd::EXIT_LATCHED_FAULT)
+                }
+                None => ExitCode::SUCCESS,
+            }
         }
         Err(e) => fail(&Error::from(e)),
     }

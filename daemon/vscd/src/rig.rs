@@ -12,7 +12,7 @@ use std::sync::atomic::AtomicBool;
 use vsc_bus::{BusError, SocketCanBus, SocketCanOptions};
 
 use crate::config::Settings;
-use crate::session::{self, RunReport, SessionError, SessionOptions};
+use crate::session::{self, RunReport, SessionError, SessionOptions, Signals};
 
 /// Opens `interface` with the configured receive buffer.
 pub fn open(settings: &Settings, interface: &str) -> Result<SocketCanBus, BusError> {
@@ -33,11 +33,12 @@ pub fn hint(e: &BusError) -> Option<&'static str> {
     }
 }
 
-/// Runs the daemon on `interface` until `term` or the configured duration.
+/// Runs the daemon on `interface` until SIGINT/SIGTERM (`signals.term`) or
+/// the configured duration.
 pub fn run(
     settings: &Settings,
     interface: &str,
-    term: Arc<AtomicBool>,
+    signals: Signals,
     status: bool,
 ) -> Result<RunReport, SessionError> {
     let bus = open(settings, interface)?;
@@ -48,7 +49,7 @@ pub fn run(
         duration_s: settings.file.daemon.duration_s,
     };
     let stop = Arc::new(AtomicBool::new(false));
-    let mut report = session::run(settings, bus, stop, term, &opts, |seq| seq as f64 * dt)?;
+    let mut report = session::run(settings, bus, stop, signals, &opts, |seq| seq as f64 * dt)?;
     report.finish(settings, &[]);
     Ok(report)
 }

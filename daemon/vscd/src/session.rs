@@ -15,21 +15,25 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
 use std::time::{Duration, Instant};
 
-use ringbuf::HeapRb;
-use ringbuf::traits::{Consumer, Split};
+use ringbuf::traits::{Consumer, Producer};
 use vsc_bus::{Bus, BusError};
 use vsc_control::Controller;
 use vsc_control::controller::ControlError;
 
 use crate::config::Settings;
-use crate::r#loop::{Live, LoopConfig, LoopOutcome, Record, RtLoop};
+use crate::r#loop::{Event, Live, LoopConfig, LoopOutcome, Queues, Record, RtLoop, Taps};
 use crate::rt::{Clock, RtReport};
 use crate::summary::{RunFacts, StepEvent, Summary, summarize};
+use crate::supervisor::{Command, Limits};
 
 /// Records kept for the summary (the newest; 150 s at 20 kHz).
 pub const MAX_RECORDS: usize = 3_000_000;
 /// Capacity of the RT -> recorder ring (3.3 s at 20 kHz).
 const RING_CAPACITY: usize = 1 << 16;
+/// Capacity of the transition ring (transitions are rare; never expected full).
+const EVENT_CAPACITY: usize = 1024;
+/// Capacity of the command ring.
+const COMMAND_CAPACITY: usize = 64;
 /// Largest accepted alive-counter jump of the Samples stream.
 const SAMPLES_MAX_DELTA: u8 = 3;
 
@@ -68,6 +72,8 @@ pub struct RunReport {
     pub outcome: LoopOutcome,
     /// The recorded ticks.
     pub records: Vec<Record>,
+    /// The supervisor's transitions, in order.
+    pub events: Vec<Event>,
     /// What the RT set-up achieved.
     pub rt: RtReport,
     /// Stopped by SIGINT/SIGTERM.
@@ -110,6 +116,36 @@ pub fn loop_config(settings: &Settings, timeout_ns: Option<u64>) -> LoopConfig {
         max_delta: SAMPLES_MAX_DELTA,
         voltage_divider: f.rig.controller.voltage_divider,
         grid_freq_hz: f.rig.plant.grid.f_hz,
+        limits: Limits {
+            protect: f.protect,
+            supervisor: f.supervisor,
+            vo_setpoint: f.rig.controller.vo_ref_v,
+            dt: period_ns as f64 * 1e-9,
+            overrun_limit: f.rt.overrun_limit,
+        },
+        safe_hold_ns: (f.supervisor.safe_hold_s * 1e9).round() as u64,
+    }
+}
+
+/// The process's signal flags: SIGINT/SIGTERM stop the run, SIGUSR1 asks
+/// for a fault reset.
+#[derive(Clone, Debug, Default)]
+pub struct Signals {
+    /// Stop (SIGINT, SIGTERM).
+    pub term: Arc<AtomicBool>,
+    /// Reset a latched fault (SIGUSR1); cleared when passed on.
+    pub reset: Arc<AtomicBool>,
+}
+
+impl Signals {
+    /// Registers the handlers (they only set the flags).
+    pub fn install() -> std::io::Result<Signals> {
+        let s = Signals::default();
+        for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            signal_hook::flag::register(sig, Arc::clone(&s.term))?;
+        }
+        signal_hook::flag::register(signal_hook::consts::SIGUSR1, Arc::clone(&s.reset))?;
+        Ok(s)
     }
 }
 
@@ -120,14 +156,20 @@ pub fn run<B: Bus + 'static>(
     settings: &Settings,
     bus: B,
     stop: Arc<AtomicBool>,
-    term: Arc<AtomicBool>,
+    signals: Signals,
     opts: &SessionOptions,
     t_of_seq: impl Fn(u64) -> f64,
 ) -> Result<RunReport, SessionError> {
     let f = &settings.file;
+    let term = signals.term;
     let ctl = Controller::new(&f.rig.controller)?;
     let cfg = loop_config(settings, opts.timeout_ns);
-    let (prod, mut cons) = HeapRb::<Record>::new(RING_CAPACITY).split();
+    let (queues, taps) = Queues::new(RING_CAPACITY, EVENT_CAPACITY, COMMAND_CAPACITY);
+    let Taps {
+        records: mut cons,
+        events: mut ev_cons,
+        commands: mut cmd_prod,
+    } = taps;
     let live = Arc::new(Live::default());
     let rt_params = f.rt;
 
@@ -140,7 +182,7 @@ pub fn run<B: Bus + 'static>(
             let report = crate::rt::setup(&rt_params);
             let _ = tx.send(report);
             let clock = Clock::new();
-            let rt_loop = RtLoop::new(bus, ctl, cfg, prod, live_rt, clock);
+            let rt_loop = RtLoop::new(bus, ctl, cfg, queues, live_rt, clock);
             rt_loop.run(&stop_rt)
         })
         .map_err(|e| SessionError::Thread(e.to_string()))?;
@@ -155,6 +197,7 @@ pub fn run<B: Bus + 'static>(
         .name("vscd-rec".into())
         .spawn(move || {
             let mut kept: VecDeque<Record> = VecDeque::with_capacity(1 << 18);
+            let mut events = Vec::new();
             loop {
                 let finished = rec_done2.load(Relaxed);
                 while let Some(r) = cons.try_pop() {
@@ -163,12 +206,16 @@ pub fn run<B: Bus + 'static>(
                     }
                     kept.push_back(r);
                 }
+                while let Some(e) = ev_cons.try_pop() {
+                    eprintln!("{}", event_line(&e));
+                    events.push(e);
+                }
                 if finished {
                     break;
                 }
                 std::thread::sleep(Duration::from_millis(2));
             }
-            Vec::from(kept)
+            (Vec::from(kept), events)
         })
         .map_err(|e| SessionError::Thread(e.to_string()))?;
 
@@ -180,11 +227,20 @@ pub fn run<B: Bus + 'static>(
     };
     let mut next_status = started + status_every.unwrap_or_default();
     let mut interrupted = false;
+    // systemd (crate::notify): READY once the RT loop runs, WATCHDOG while
+    // its heartbeat advances, STOPPING with the stop flag.
+    let mut systemd = crate::notify::ServiceLink::from_env();
     while !rt_thread.is_finished() {
         std::thread::sleep(Duration::from_millis(5));
         if term.load(Relaxed) && !interrupted {
             interrupted = true;
             stop.store(true, Relaxed);
+        }
+        if signals.reset.swap(false, Relaxed) {
+            eprintln!("vscd: reset-fault requested (SIGUSR1)");
+            if cmd_prod.try_push(Command::ResetFault).is_err() {
+                eprintln!("vscd: command queue full; reset-fault not passed on");
+            }
         }
         if let Some(d) = opts.duration_s
             && started.elapsed().as_secs_f64() >= d
@@ -197,12 +253,19 @@ pub fn run<B: Bus + 'static>(
             next_status += every;
             eprintln!("{}", status_line(&f.daemon.rig_id, &live, &t_of_seq));
         }
+        // The RT heartbeat (every loop iteration), not the ticks: a silent
+        // stage leaves the daemon alive in Fault, a stuck RT thread does not.
+        let beat = live.heartbeat.load(Relaxed);
+        systemd.poll(beat, stop.load(Relaxed), started.elapsed(), || {
+            format!("RT loop running; {}", rt.message().replace("vscd: ", ""))
+        });
     }
+    systemd.finish();
     let outcome = rt_thread
         .join()
         .map_err(|_| SessionError::Thread("the RT thread panicked".into()))?;
     rec_done.store(true, Relaxed);
-    let records = recorder
+    let (records, events) = recorder
         .join()
         .map_err(|_| SessionError::Thread("the recorder thread panicked".into()))?;
     if let Some(crate::r#loop::LoopError::Bus(e)) = outcome.error {
@@ -214,10 +277,35 @@ pub fn run<B: Bus + 'static>(
     Ok(RunReport {
         outcome,
         records,
+        events,
         rt,
         interrupted,
         summary: None,
     })
+}
+
+/// One transition as a log line.
+pub fn event_line(e: &Event) -> String {
+    let t = &e.transition;
+    let mut line = format!(
+        "vscd: [{:.6} s, sample {}] {} -> {} ({})",
+        e.t_ns as f64 * 1e-9,
+        e.seq,
+        t.from.label(),
+        t.to.label(),
+        t.cause.label()
+    );
+    let f = t.cause.faults();
+    if !f.is_empty() {
+        line.push_str(&format!(" {}", f.names().collect::<Vec<_>>().join(",")));
+    }
+    if t.to == vsc_proto::DaemonState::Fault && !t.latched.is_empty() {
+        line.push_str(&format!(
+            "; latched {}",
+            t.latched.names().collect::<Vec<_>>().join(",")
+        ));
+    }
+    line
 }
 
 /// The live status line.

@@ -488,6 +488,10 @@ mod tests {
             bus_errors: 0,
             records_dropped: 0,
             faults_seen: Faults::NONE,
+            latched_at_stop: Faults::NONE,
+            state_at_stop: vsc_proto::DaemonState::Running,
+            events_dropped: 0,
+            hold_frames: 0,
             error: None,
         };
         let steps = [

@@ -4,10 +4,8 @@
 //! 1.6 s). The figures must match the paper's Tables 2 and 3 as the offline
 //! simulation does, and two runs must give identical figures.
 
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
-
 use vscd::emulate::{self, EmulateOptions};
+use vscd::session::Signals;
 use vscd::summary::Summary;
 
 /// Paper Table 2, design example 2: deviation at the 960 W step [V].
@@ -15,7 +13,7 @@ const TABLE2_DEV_V: f64 = 23.1;
 /// Paper Table 3, design example 2: simulated %I3 at 960 W.
 const TABLE3_I3: f64 = 1.96;
 
-fn run() -> (Summary, vsc_emu::EmuStats) {
+fn run() -> (Summary, vsc_emu::EmuStats, u64) {
     let mut settings = vscd::config::load(None).expect("embedded default is valid");
     // Deterministic and polite on a shared machine: normal scheduler.
     settings.file.rt.priority = None;
@@ -24,13 +22,15 @@ fn run() -> (Summary, vsc_emu::EmuStats) {
         lockstep: true,
         status: false,
     };
-    let r = emulate::run(&settings, opts, Arc::new(AtomicBool::new(false))).expect("runs");
-    (r.run.summary.expect("summary"), r.emu)
+    let r = emulate::run(&settings, opts, Signals::default()).expect("runs");
+    assert_eq!(r.run.outcome.state_at_stop, vsc_proto::DaemonState::Running);
+    let hold = r.run.outcome.hold_frames;
+    (r.run.summary.expect("summary"), r.emu, hold)
 }
 
 #[test]
 fn paper_sequence_in_lockstep_matches_tables_2_and_3_and_repeats_exactly() {
-    let (s, emu) = run();
+    let (s, emu, hold_frames) = run();
     let d = s.disconnect.expect("disconnect measured");
     assert!(
         (d.deviation_v - TABLE2_DEV_V).abs() <= 0.08 * TABLE2_DEV_V,
@@ -56,16 +56,20 @@ fn paper_sequence_in_lockstep_matches_tables_2_and_3_and_repeats_exactly() {
     );
     let vo = s.vo_mean_v.expect("window");
     assert!((vo - 400.0).abs() < 0.5, "mean v_o {vo:.2} V");
-    // Lockstep: every sample answered, no watchdog; at most the three
-    // PWM-off frames of the shutdown answer an already answered sample.
+    // Lockstep: every sample answered, no watchdog; only the PWM-off
+    // frames of the stop (the first, and the hold's in periods without a
+    // tick) answer an already answered sample.
     assert_eq!(emu.commands_applied, 2);
     assert!(emu.duty_ok >= 48_000, "{emu:?}");
-    assert!(emu.stale_duty <= 3, "{emu:?}");
+    assert!(
+        emu.stale_duty <= hold_frames + 1,
+        "{emu:?}, hold {hold_frames}"
+    );
     assert_eq!((emu.duty_bad, emu.pwm_timeouts), (0, 0));
     assert_eq!(s.stale_samples + s.samples_lost + s.e2e_errors, 0);
     assert!(s.faults.is_empty(), "faults {:?}", s.faults);
 
-    let (again, _) = run();
+    let (again, _, _) = run();
     let d2 = again.disconnect.expect("disconnect measured");
     let h2 = again.harmonics.expect("window");
     assert_eq!(d.deviation_v, d2.deviation_v, "lockstep is deterministic");

@@ -1,19 +1,20 @@
 //! Fault behaviour of the RT loop against a scripted stage on the
 //! in-process bus: the CAN timeout commands PWM off by itself (without
-//! waiting for a sample), fresh samples bring the loop back to running, and
-//! stopping sends PWM-off Duty frames and a `shutdown` DaemonStatus.
+//! waiting for a sample) and latches; fresh samples do not bring it back,
+//! only a reset command does; stopping holds PWM off and ends with a
+//! `shutdown` DaemonStatus.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
 use std::time::{Duration, Instant};
 
-use ringbuf::HeapRb;
-use ringbuf::traits::Split;
+use ringbuf::traits::{Consumer, Producer};
 use vsc_bus::{Bus, LoopbackBus, monotonic_ns};
 use vsc_control::Controller;
 use vsc_proto::{CanBase, Counter, DaemonState, Duty, Faults, Message, Samples, decode, encode};
-use vscd::r#loop::{Live, Record, RtLoop};
+use vscd::r#loop::{Live, Queues, RtLoop, Taps};
 use vscd::rt::Clock;
+use vscd::supervisor::{Cause, Command};
 
 // Well above this box's worst scheduling stalls (cyclictest max 10-16 ms).
 const TIMEOUT_NS: u64 = 50_000_000;
@@ -62,34 +63,34 @@ fn play(bus: &mut LoopbackBus, base: CanBase, k0: u64, n: u64, seen: &mut Seen) 
 }
 
 #[test]
-fn can_timeout_commands_pwm_off_then_recovers_and_stop_shuts_down() {
+fn can_timeout_latches_pwm_off_until_a_reset_and_stop_holds_the_safe_state() {
     let mut settings = vscd::config::load(None).expect("embedded default is valid");
     settings.file.rt.overrun_limit = 0;
     let base = settings.base;
     let cfg = vscd::session::loop_config(&settings, Some(TIMEOUT_NS));
     let ctl = Controller::new(&settings.file.rig.controller).expect("controller");
-    let (daemon_end, mut stage) = LoopbackBus::pair(1024);
+    let (daemon_end, mut stage) = LoopbackBus::pair(4096);
     let stop = Arc::new(AtomicBool::new(false));
     let live = Arc::new(Live::default());
     let (stop_rt, live_rt) = (Arc::clone(&stop), Arc::clone(&live));
+    let (queues, taps) = Queues::new(1 << 16, 64, 8);
+    let Taps {
+        events: mut ev,
+        commands: mut cmd,
+        ..
+    } = taps;
     let rt = std::thread::spawn(move || {
-        let (prod, _cons) = HeapRb::<Record>::new(1 << 16).split();
-        RtLoop::new(daemon_end, ctl, cfg, prod, live_rt, Clock::new()).run(&stop_rt)
+        RtLoop::new(daemon_end, ctl, cfg, queues, live_rt, Clock::new()).run(&stop_rt)
     });
 
-    // 0.6 s of grid: the PLL locks and the loops are enabled.
+    // 0.6 s of grid: WaitGrid -> Ramp -> Running with PWM on.
     let mut seen = Seen::default();
     play(&mut stage, base, 0, 12_000, &mut seen);
     assert_eq!(live.state(), DaemonState::Running);
     assert!(seen.duties.last().expect("answers").pwm_enable);
-    assert!(
-        seen.states.contains(&DaemonState::Running),
-        "{:?}",
-        seen.states
-    );
 
     // The stage goes quiet for 6 timeouts: the daemon must command PWM off
-    // on its own.
+    // on its own, and keep sending PWM-off frames during the hold.
     let quiet = Instant::now();
     let mut during = Seen::default();
     while quiet.elapsed() < Duration::from_nanos(6 * TIMEOUT_NS) {
@@ -98,26 +99,34 @@ fn can_timeout_commands_pwm_off_then_recovers_and_stop_shuts_down() {
         }
     }
     assert_eq!(live.state(), DaemonState::Fault);
+    let latched = Faults::from_bits_truncate(live.faults.load(Relaxed) as u16);
+    assert_eq!(latched, Faults::CAN_TIMEOUT);
+    // The default hold is 50 ms at one frame per 50 us period; a loaded
+    // box sends fewer, never none.
     assert!(
-        Faults::from_bits_truncate(live.faults.load(Relaxed) as u16).contains(Faults::CAN_TIMEOUT)
-    );
-    assert!(
-        !during.duties.is_empty() && during.duties.iter().all(|d| !d.pwm_enable),
-        "PWM-off Duty during the silence: {:?}",
-        during.duties
+        during.duties.len() >= 10 && during.duties.iter().all(|d| !d.pwm_enable),
+        "PWM-off Duty during the silence: {} frames",
+        during.duties.len()
     );
 
-    // Samples again: back to running with PWM on.
+    // Samples again: the fault stays latched, every answer has PWM off.
     let mut after = Seen::default();
-    play(&mut stage, base, 12_000, 2_000, &mut after);
-    assert_eq!(live.state(), DaemonState::Running);
-    assert!(after.duties.last().expect("answers").pwm_enable);
-    assert!(
-        !after.duties[0].pwm_enable,
-        "the first answer is still in fault"
-    );
+    play(&mut stage, base, 12_000, 4_000, &mut after);
+    assert_eq!(live.state(), DaemonState::Fault);
+    assert!(after.duties.iter().all(|d| !d.pwm_enable));
 
-    // Stop: PWM-off frames and a shutdown status, then the loop returns.
+    // An explicit reset: WaitGrid, the ramp, Running with PWM on again.
+    cmd.try_push(Command::ResetFault).expect("room");
+    let mut reset = Seen::default();
+    play(&mut stage, base, 16_000, 4_000, &mut reset);
+    assert_eq!(live.state(), DaemonState::Running);
+    assert!(reset.duties.last().expect("answers").pwm_enable);
+    let first_on = reset.duties.iter().position(|d| d.pwm_enable).expect("on");
+    // The command acts at the next voltage-loop tick (1 in 5), then the ramp
+    // from the grid peak (PWM on during it).
+    assert!(first_on <= 6, "PWM back on after {first_on} samples");
+
+    // Stop: PWM-off frames, then a shutdown status, then the loop returns.
     stop.store(true, Relaxed);
     let out = rt.join().expect("RT thread");
     let mut last = Seen::default();
@@ -125,12 +134,35 @@ fn can_timeout_commands_pwm_off_then_recovers_and_stop_shuts_down() {
         collect(base, &mut last, rx);
     }
     assert!(
-        last.duties.len() >= 3 && last.duties.iter().all(|d| !d.pwm_enable),
+        !last.duties.is_empty() && last.duties.iter().all(|d| !d.pwm_enable),
         "{last:?}"
     );
     assert_eq!(last.states.last(), Some(&DaemonState::Shutdown));
+    assert!(out.hold_frames >= 10, "hold frames {}", out.hold_frames);
+    assert_eq!(out.state_at_stop, DaemonState::Running);
     assert!(out.faults_seen.contains(Faults::CAN_TIMEOUT));
-    assert_eq!(out.e2e.timeouts, 1, "{:?}", out.e2e);
-    assert_eq!(out.ticks, 14_000);
+    // The silence, and maybe the end of the stop's 50 ms hold (the stage
+    // is silent then too, and the timeout is 50 ms as well).
+    assert!((1..=2).contains(&out.e2e.timeouts), "{:?}", out.e2e);
+    assert_eq!(out.ticks, 20_000);
     assert!(out.error.is_none());
+
+    // The transitions, in order, with their causes.
+    let mut path = Vec::new();
+    while let Some(e) = ev.try_pop() {
+        path.push((e.transition.to, e.transition.cause));
+    }
+    assert_eq!(
+        path,
+        [
+            (DaemonState::WaitGrid, Cause::Start),
+            (DaemonState::Ramp, Cause::GridReady),
+            (DaemonState::Running, Cause::RampDone),
+            (DaemonState::Fault, Cause::Trip(Faults::CAN_TIMEOUT)),
+            (DaemonState::WaitGrid, Cause::Reset),
+            (DaemonState::Ramp, Cause::GridReady),
+            (DaemonState::Running, Cause::RampDone),
+            (DaemonState::Shutdown, Cause::Stop),
+        ]
+    );
 }

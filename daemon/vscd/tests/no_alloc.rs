@@ -8,15 +8,14 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
 
-use ringbuf::HeapRb;
-use ringbuf::traits::{Observer, Split};
+use ringbuf::traits::Observer;
 use vsc_bus::LoopbackBus;
 use vsc_config::daemon::Timing;
 use vsc_control::Controller;
 use vsc_emu::alloc_count::{CountingAlloc, allocations_on_this_thread};
 use vsc_emu::{EmuClock, EmuConfig, Emulator};
 use vsc_proto::DaemonState;
-use vscd::r#loop::{Live, Record, RtLoop};
+use vscd::r#loop::{Live, Queues, RtLoop};
 use vscd::rt::Clock;
 
 #[global_allocator]
@@ -49,9 +48,16 @@ fn allocations_in_20k_ticks(timing: Timing, clock: EmuClock) -> u64 {
     let ctl = Controller::new(&f.rig.controller).expect("controller");
     let stop_rt = Arc::clone(&stop);
     let rt = std::thread::spawn(move || {
-        let (prod, cons) = HeapRb::<Record>::new(1 << 16).split();
+        let (queues, taps) = Queues::new(1 << 16, 64, 8);
         let live = Arc::new(Live::default());
-        let mut l = RtLoop::new(daemon_end, ctl, cfg, prod, Arc::clone(&live), Clock::new());
+        let mut l = RtLoop::new(
+            daemon_end,
+            ctl,
+            cfg,
+            queues,
+            Arc::clone(&live),
+            Clock::new(),
+        );
         // Start-up: first receive (registers the thread with the bus), PLL
         // lock and enabling the loops.
         let warm = l.run_ticks(4_000, &stop_rt);
@@ -68,7 +74,7 @@ fn allocations_in_20k_ticks(timing: Timing, clock: EmuClock) -> u64 {
             before,
             after,
             live.state(),
-            cons.occupied_len(),
+            taps.records.occupied_len(),
             live.faults.load(Relaxed),
         )
     });

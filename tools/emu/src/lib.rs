@@ -4,7 +4,8 @@
 //! over any [`vsc_bus::Bus`]: it sends `Samples` every sampling period
 //! (`Ts = 1/(2 f_sw)`), applies the `Duty` frames the controller answers
 //! with, sends `StageStatus` every `status_period_ns`, and obeys
-//! `EmuCommand` frames (load, grid sag, frequency step).
+//! `EmuCommand` frames (load, grid sag or swell, frequency step, fault
+//! injection: see below).
 //!
 //! # Timing of one period k
 //!
@@ -27,8 +28,11 @@
 //!
 //! - [`EmuClock::Lockstep`]: the period ends when the `Duty` echoing
 //!   `Samples` k's counter arrives (others are counted stale and ignored),
-//!   or after `pwm_timeout_ns` of wall time without it. Deterministic over
-//!   any bus; wall time per period is the round trip.
+//!   or after the answer wait ([`Emulator::set_answer_wait_ns`], default
+//!   `pwm_timeout_ns`) of wall time without it. Deterministic over any bus;
+//!   wall time per period is the round trip. When the stage itself withholds
+//!   `Samples` k (below), it does not wait for an answer that cannot come:
+//!   it only polls the bus once (commands) and ends the period at once.
 //! - [`EmuClock::Realtime`]: periods end at absolute CLOCK_MONOTONIC times
 //!   `t0 + k Ts` (the receive waits take the absolute deadline, so there is
 //!   no drift); the newest valid `Duty` received is used at each boundary,
@@ -38,22 +42,64 @@
 //!
 //! # PWM watchdog
 //!
-//! When no valid `Duty` has arrived for `pwm_timeout_ns` (lockstep: the
-//! answer did not come in time) the stage disables its PWM by itself: the
-//! plant sees `enable = false` (diode rectifier), `PWM_WATCHDOG` is set in the
-//! fault bits, and this stays latched until a valid `Duty` with
-//! `pwm_enable` arrives. Each expiry that switched an enabled PWM off counts
-//! once in [`EmuStats::pwm_timeouts`].
+//! When no valid `Duty` has arrived for `pwm_timeout_ns` the stage disables
+//! its PWM by itself: the plant sees `enable = false` (diode rectifier),
+//! `PWM_WATCHDOG` is set in the fault bits, and this stays latched until a
+//! valid `Duty` with `pwm_enable` arrives. Each expiry that switched an
+//! enabled PWM off counts once in [`EmuStats::pwm_timeouts`]. Until then a
+//! period without an answer keeps the previous duty (a real PWM keeps its
+//! last compare value).
 //!
-//! # E2E and faults
+//! - Realtime: the `Duty` E2E receiver's timeout on CLOCK_MONOTONIC.
+//! - Lockstep: a clock of its own that only runs while answers are missing.
+//!   Every consecutive period that ends without its answer adds, to a sum
+//!   that a valid answer resets to 0, the longer of the sampling period and
+//!   the wall time waited for it: `max(Ts, answer_wait_ns)` when `Samples`
+//!   was sent (the controller did not answer, or the frame was corrupted on
+//!   the way), `Ts` when the stage withheld it (`drop_samples`, `bus_off`,
+//!   `freeze_counter`). The watchdog fires when the sum reaches
+//!   `pwm_timeout_ns` (and the E2E receiver is put into its timed-out state
+//!   then, so the next good `Duty` is `Initial`). With the default answer
+//!   wait one unanswered `Samples` fires it, as after `pwm_timeout_ns` of
+//!   wall time; with a short answer wait, unanswered periods count plant
+//!   time, and withheld ones always do. Each step is a fixed amount, not a
+//!   measured one, so the outcome does not depend on the host's speed.
+//!
+//! # E2E
 //!
 //! `Duty` frames go through a [`vsc_proto::E2eReceiver`] (max counter jump
 //! [`DUTY_MAX_DELTA`], timeout `pwm_timeout_ns`); a frame that is not
 //! usable, or whose values do not decode, is counted in
 //! [`EmuStats::duty_bad`] (per class in [`EmuStats::duty_e2e`]) and ignored.
-//! `EmuCommand` fault selectors are counted per selector; of them only
-//! `overvoltage_trip` acts for now (PWM off, state `fault`, until a command
-//! with `fault = none`). A `DaemonStatus` in state `shutdown` stops [`Emulator::run`].
+//! A `DaemonStatus` in state `shutdown` stops [`Emulator::run`].
+//!
+//! # Fault injection (`EmuCommand.fault_sel`, `fault_param`)
+//!
+//! A selector acts when a command's (`fault`, `fault_param`) differs from
+//! the previous accepted command's (the command is the desired state, so
+//! repeating it re-arms nothing; [`Emulator::inject`] arms directly,
+//! outside the command stream, as `vsc-emu --inject` does). Faults
+//! armed by a command received during period k act from period k + 1
+//! (`Samples` k + 1 on). Several can be active together; `none` clears them
+//! all. `EMU_INJECTED` is reported from the first until `none`. Durations in
+//! milliseconds are plant time, rounded up to whole periods.
+//!
+//! | selector | param | effect |
+//! |---|---|---|
+//! | `none` | - | clears every fault below (grid back to the commanded sag, short removed) |
+//! | `drop_samples` | frames N | the next N `Samples` are not sent; their alive counters are used up (the receiver sees `OkSomeLost` or `WrongSequence`); [`EmuStats::samples_dropped`] |
+//! | `corrupt_crc` | frames N | the next N `Samples` are sent with bit 0 of byte 0 (the CRC) flipped; [`EmuStats::samples_corrupted`] |
+//! | `freeze_counter` | frames N | the next N `Samples` carry the alive counter of the frame before (E2E `Repeated`); not answerable, so lockstep does not wait for them; [`EmuStats::samples_repeated`] |
+//! | `delay_samples` | us | every `Samples` is sent this long after it was taken, until `none`. Lockstep: the stage holds it (receiving meanwhile) and then waits for the answer as usual, so the plant does not move during the hold; realtime: frames queue (up to [`DELAY_QUEUE`], more are dropped and counted in [`EmuStats::delay_overflow`]) and leave in order; [`EmuStats::samples_delayed`] |
+//! | `bus_off` | ms | nothing is sent (`Samples`, `StageStatus`); frames are still received. `BUS_OFF` is reported afterwards, until `none`; [`EmuStats::bus_off_frames`] |
+//! | `overvoltage_trip` | - | PWM off, state `fault`, `OVERVOLTAGE`, until `none` |
+//! | `pwm_stuck` | ms | the duty applied when the command arrives stays applied: `Duty` frames (a disable too, they still end lockstep periods), the watchdog and a trip change nothing until it ends. The stage misbehaving: a controller can only see it (`pwm_active` stays set) and report it |
+//! | `grid_loss` | ms | grid voltage 0 (`GridScale(0)`), then back to the commanded `1 - grid_sag` |
+//! | `stuck_sensor` | 0 v_s, 1 i_s, 2 v_o | that measurement is sent frozen at its value when the command acts, until `none`, while the plant moves on; another value is refused (command rejected) |
+//! | `short_circuit` | - | the bridge's AC terminals shorted ([`vsc_plant::Event::BridgeShort`]) until `none`: bridge voltage 0, the grid drives i_s through Ls, Rs (some 37 A within 1 ms from a grid peak) |
+//!
+//! `grid_sag` is signed: the grid runs at `1 - grid_sag` of nominal, a
+//! negative value is a swell (up to 164 %).
 //!
 //! # Load sequence
 //!
@@ -71,9 +117,10 @@ pub mod alloc_count;
 pub mod sequence;
 pub mod testing;
 
+use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use vsc_bus::{Bus, BusError, RxFrame, monotonic_ns};
+use vsc_bus::{Bus, BusError, Frame, RxFrame, monotonic_ns};
 use vsc_control::Duty as PlantDuty;
 use vsc_plant::{Event, Load, Plant, PlantError, PlantParams, Schedule};
 use vsc_proto::{
@@ -86,6 +133,13 @@ pub const DUTY_MAX_DELTA: u8 = 3;
 
 /// Longest single receive wait in lockstep, so `stop` is seen promptly \[ns\].
 const STOP_POLL_NS: u64 = 50_000_000;
+
+/// Capacity of the realtime `delay_samples` queue (frames in flight), enough
+/// for the longest delay (65.535 ms) at 20 kHz.
+pub const DELAY_QUEUE: usize = 2048;
+
+/// Slots of [`EmuStats::fault_commands`]: every 4-bit selector value.
+pub const FAULT_SLOTS: usize = 16;
 
 /// How the emulator's periods are paced.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -157,7 +211,26 @@ pub struct EmuStats {
     /// `EmuCommand`s rejected (E2E, decode, or a value the plant refuses).
     pub commands_rejected: u64,
     /// `EmuCommand`s received per fault selector (index = wire value).
-    pub fault_commands: [u64; 9],
+    pub fault_commands: [u64; FAULT_SLOTS],
+    /// `Samples` withheld by `drop_samples`.
+    pub samples_dropped: u64,
+    /// `Samples` sent with a corrupted CRC (`corrupt_crc`).
+    pub samples_corrupted: u64,
+    /// `Samples` sent with a repeated alive counter (`freeze_counter`).
+    pub samples_repeated: u64,
+    /// `Samples` delayed (`delay_samples`).
+    pub samples_delayed: u64,
+    /// Realtime: delayed `Samples` dropped because [`DELAY_QUEUE`] was full.
+    pub delay_overflow: u64,
+    /// Frames (`Samples` and `StageStatus`) not sent while bus-off.
+    pub bus_off_frames: u64,
+    /// Lockstep: periods that ended without a valid answer (withheld
+    /// `Samples` included).
+    pub unanswered_periods: u64,
+    /// Periods run with the duty stuck (`pwm_stuck`).
+    pub pwm_stuck_periods: u64,
+    /// Periods run with the grid lost (`grid_loss`).
+    pub grid_loss_periods: u64,
     /// Frames of other kinds or unknown ids received.
     pub other_frames: u64,
     /// Sends refused by a full bus queue.
@@ -184,6 +257,39 @@ pub enum EmuError {
     /// The PWM watchdog timeout must be positive.
     #[error("pwm_timeout_ns must be > 0")]
     ZeroPwmTimeout,
+    /// A fault parameter outside the selector's range (`stuck_sensor` > 2).
+    #[error("fault_param {param} is not valid for {fault}")]
+    BadFaultParam {
+        /// The selector.
+        fault: EmuFault,
+        /// The refused parameter.
+        param: u16,
+    },
+}
+
+/// The injected faults active now (see the crate documentation).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct InjectedFaults {
+    /// `Samples` still to drop.
+    pub drop_samples: u32,
+    /// `Samples` still to corrupt.
+    pub corrupt_crc: u32,
+    /// `Samples` still to send with a repeated counter.
+    pub freeze_counter: u32,
+    /// Delay of every `Samples` \[ns\] (0 = none).
+    pub delay_ns: u64,
+    /// Periods of bus-off left.
+    pub bus_off_periods: u64,
+    /// Overvoltage trip active.
+    pub overvoltage_trip: bool,
+    /// Periods of stuck duty left.
+    pub pwm_stuck_periods: u64,
+    /// Periods of grid loss left.
+    pub grid_loss_periods: u64,
+    /// Frozen measurements `[v_s, i_s, v_o]`, with the value sent.
+    pub stuck_sensor: [Option<f64>; 3],
+    /// Bridge short active.
+    pub short_circuit: bool,
 }
 
 /// The emulated power stage (see the crate documentation).
@@ -195,6 +301,12 @@ pub struct Emulator {
     ts_s: f64,
     ts_ns: u64,
     pwm_timeout_ns: u64,
+    /// Lockstep: wall time waited for each answer.
+    answer_wait_ns: u64,
+    /// Lockstep watchdog clock: time without a valid answer \[ns\].
+    unanswered_ns: u64,
+    /// The last `Samples` may be answered (sent, with a fresh counter).
+    expect_answer: bool,
     status_every: u64,
     f_nominal_hz: f64,
     duty_rx: E2eReceiver,
@@ -212,6 +324,14 @@ pub struct Emulator {
     tripped: bool,
     faults: Faults,
     last_cmd: EmuCommand,
+    /// Active injected faults.
+    inj: InjectedFaults,
+    /// Duty applied while `pwm_stuck` lasts.
+    stuck_duty: PlantDuty,
+    /// Grid amplitude factor the commands ask for (`1 - grid_sag`).
+    grid_scale_cmd: f64,
+    /// Realtime `delay_samples` queue: frame and release time.
+    delayed: VecDeque<(Frame, u64)>,
     stop_requested: bool,
     stats: EmuStats,
 }
@@ -250,6 +370,9 @@ impl Emulator {
             ts_s,
             ts_ns,
             pwm_timeout_ns: cfg.pwm_timeout_ns,
+            answer_wait_ns: cfg.pwm_timeout_ns,
+            unanswered_ns: 0,
+            expect_answer: false,
             status_every,
             f_nominal_hz: cfg.plant.grid.f_hz,
             duty_rx: E2eReceiver::new(MsgKind::Duty, duty_cfg, now),
@@ -271,6 +394,10 @@ impl Emulator {
                 },
                 ..EmuCommand::default()
             },
+            inj: InjectedFaults::default(),
+            stuck_duty: PWM_OFF,
+            grid_scale_cmd: 1.0,
+            delayed: VecDeque::with_capacity(DELAY_QUEUE),
             stop_requested: false,
             stats: EmuStats {
                 max_vo_v: cfg.vo0_v,
@@ -300,6 +427,33 @@ impl Emulator {
     /// Sampling period \[ns\].
     pub fn sampling_period_ns(&self) -> u64 {
         self.ts_ns
+    }
+
+    /// Lockstep: how long to wait (wall time) for the answer to each sent
+    /// `Samples` before the period ends without it (at least 1 ns; default
+    /// `pwm_timeout_ns`). See the crate documentation for how unanswered
+    /// periods count toward the PWM watchdog.
+    pub fn set_answer_wait_ns(&mut self, ns: u64) {
+        self.answer_wait_ns = ns.max(1);
+    }
+
+    /// Lockstep answer wait \[ns\].
+    pub fn answer_wait_ns(&self) -> u64 {
+        self.answer_wait_ns
+    }
+
+    /// The injected faults active now.
+    pub fn injected(&self) -> InjectedFaults {
+        self.inj
+    }
+
+    /// Arms `fault` with `param` now, as a command carrying it would; acts
+    /// from the next period (`Samples` taken after the call). Independent of
+    /// the command stream: the last command is not changed, so a later
+    /// command clears or re-arms only when its own selector changes.
+    /// `none` clears every active fault. On error nothing changes.
+    pub fn inject(&mut self, fault: EmuFault, param: u16) -> Result<(), EmuError> {
+        self.arm(fault, param)
     }
 
     /// Runs periods until `stop` is set or a `DaemonStatus` says `shutdown`;
@@ -333,16 +487,16 @@ impl Emulator {
             if self.clock == EmuClock::Realtime {
                 self.choose_realtime_duty(monotonic_ns());
             }
-            self.send_samples(bus)?;
-            self.plant.step(self.pending, self.ts_s);
+            let answerable = self.send_samples(bus, stop)?;
+            self.plant.step(self.applied(), self.ts_s);
             self.stats.periods += 1;
+            self.tick();
             match self.clock {
-                EmuClock::Lockstep => self.wait_answer(bus, stop)?,
+                EmuClock::Lockstep if answerable => self.wait_answer(bus, stop)?,
+                EmuClock::Lockstep => self.skip_answer(bus)?,
                 EmuClock::Realtime => {
                     next_boundary += self.ts_ns;
-                    while let Some(rx) = bus.recv_until(next_boundary)? {
-                        self.handle(&rx);
-                    }
+                    self.receive_until(bus, next_boundary)?;
                     let now = monotonic_ns();
                     if now >= next_boundary + self.ts_ns {
                         let missed = (now - next_boundary) / self.ts_ns;
@@ -359,7 +513,7 @@ impl Emulator {
     fn stage_state(&self) -> StageState {
         if self.tripped {
             StageState::Fault
-        } else if self.pending.enable {
+        } else if self.applied().enable {
             StageState::Running
         } else {
             StageState::Standby
@@ -377,25 +531,97 @@ impl Emulator {
         }
     }
 
-    fn send_samples<B: Bus>(&mut self, bus: &mut B) -> Result<(), EmuError> {
+    /// The duty the bridge gets this period: the stuck one while
+    /// `pwm_stuck` lasts, else the chosen one.
+    #[inline]
+    fn applied(&self) -> PlantDuty {
+        if self.inj.pwm_stuck_periods > 0 {
+            self.stuck_duty
+        } else {
+            self.pending
+        }
+    }
+
+    /// Takes and sends `Samples` (and `StageStatus` when due), as the active
+    /// faults allow; true when an answer to it can come.
+    fn send_samples<B: Bus>(&mut self, bus: &mut B, stop: &AtomicBool) -> Result<bool, EmuError> {
         let s = self.plant.sample();
         if s.v_o > self.stats.max_vo_v {
             self.stats.max_vo_v = s.v_o;
         }
+        let [st_vs, st_is, st_vo] = self.inj.stuck_sensor;
         let msg = Samples {
-            v_s: s.v_s,
-            i_s: s.i_s,
-            v_o: s.v_o,
-            pwm_active: self.pending.enable,
-            stage_fault: !self.faults.is_empty(),
+            v_s: st_vs.unwrap_or(s.v_s),
+            i_s: st_is.unwrap_or(s.i_s),
+            v_o: st_vo.unwrap_or(s.v_o),
+            pwm_active: self.applied().enable,
+            // What the stage itself detects; EMU_INJECTED only says that
+            // a test fault is active (StageStatus), which real hardware
+            // would not know about.
+            stage_fault: !Faults::from_bits_truncate(
+                self.faults.bits() & !Faults::EMU_INJECTED.bits(),
+            )
+            .is_empty(),
         };
-        let enc = encode(&msg, self.sample_counter, self.base);
-        self.last_sample = self.sample_counter;
-        self.sample_counter = self.sample_counter.next();
+        let bus_off = self.inj.bus_off_periods > 0;
+        let dropped = !bus_off && self.inj.drop_samples > 0;
+        let repeat = !bus_off && !dropped && self.inj.freeze_counter > 0 && self.stats.periods > 0;
+        let counter = if repeat {
+            self.last_sample
+        } else {
+            let c = self.sample_counter;
+            self.last_sample = c;
+            self.sample_counter = c.next();
+            c
+        };
         self.answered = false;
-        self.send(bus, &enc.frame)?;
-        self.stats.samples_sent += 1;
-        if self.status_every > 0 && self.stats.periods.is_multiple_of(self.status_every) {
+        self.expect_answer = false;
+        let status_due =
+            self.status_every > 0 && self.stats.periods.is_multiple_of(self.status_every);
+        if bus_off {
+            self.stats.bus_off_frames += 1 + u64::from(status_due);
+            return Ok(false);
+        }
+        let mut answerable = true;
+        if dropped {
+            self.inj.drop_samples -= 1;
+            self.stats.samples_dropped += 1;
+            answerable = false;
+        } else {
+            let mut frame = encode(&msg, counter, self.base).frame;
+            if self.inj.corrupt_crc > 0 {
+                self.inj.corrupt_crc -= 1;
+                frame.data[0] ^= 0x01;
+                self.stats.samples_corrupted += 1;
+            }
+            if repeat {
+                self.inj.freeze_counter -= 1;
+                self.stats.samples_repeated += 1;
+                answerable = false;
+            }
+            if self.inj.delay_ns > 0 {
+                self.stats.samples_delayed += 1;
+                let due = monotonic_ns().saturating_add(self.inj.delay_ns);
+                match self.clock {
+                    EmuClock::Lockstep => {
+                        self.hold(bus, stop, due)?;
+                        self.send(bus, &frame)?;
+                        self.stats.samples_sent += 1;
+                    }
+                    EmuClock::Realtime => {
+                        if self.delayed.len() < DELAY_QUEUE {
+                            self.delayed.push_back((frame, due));
+                        } else {
+                            self.stats.delay_overflow += 1;
+                        }
+                    }
+                }
+            } else {
+                self.send(bus, &frame)?;
+                self.stats.samples_sent += 1;
+            }
+        }
+        if status_due {
             let st = StageStatus {
                 state: self.stage_state(),
                 faults: self.faults,
@@ -407,12 +633,152 @@ impl Emulator {
             self.send(bus, &enc.frame)?;
             self.stats.status_sent += 1;
         }
+        self.expect_answer = answerable;
+        Ok(answerable)
+    }
+
+    /// Lockstep `delay_samples`: handles received frames until `until`.
+    fn hold<B: Bus>(&mut self, bus: &mut B, stop: &AtomicBool, until: u64) -> Result<(), EmuError> {
+        loop {
+            let now = monotonic_ns();
+            if now >= until || stop.load(Ordering::Relaxed) {
+                return Ok(());
+            }
+            if let Some(rx) = bus.recv_until(until.min(now.saturating_add(STOP_POLL_NS)))? {
+                self.handle(&rx);
+            }
+        }
+    }
+
+    /// Realtime: handles frames and releases delayed `Samples` until `deadline`.
+    fn receive_until<B: Bus>(&mut self, bus: &mut B, deadline: u64) -> Result<(), EmuError> {
+        loop {
+            self.release_delayed(bus, monotonic_ns())?;
+            let until = self
+                .delayed
+                .front()
+                .map_or(deadline, |&(_, t)| t.min(deadline));
+            match bus.recv_until(until)? {
+                Some(rx) => self.handle(&rx),
+                None if until >= deadline => return Ok(()),
+                None => {}
+            }
+        }
+    }
+
+    fn release_delayed<B: Bus>(&mut self, bus: &mut B, now: u64) -> Result<(), EmuError> {
+        while let Some(&(f, due)) = self.delayed.front() {
+            if due > now {
+                break;
+            }
+            self.delayed.pop_front();
+            self.send(bus, &f)?;
+            self.stats.samples_sent += 1;
+        }
         Ok(())
     }
 
-    /// Lockstep: receive until the answer to the last `Samples` or the watchdog.
+    /// Counts down the timed faults after a period's plant step.
+    fn tick(&mut self) {
+        let inj = &mut self.inj;
+        if inj.bus_off_periods > 0 {
+            inj.bus_off_periods -= 1;
+        }
+        if inj.pwm_stuck_periods > 0 {
+            inj.pwm_stuck_periods -= 1;
+            self.stats.pwm_stuck_periods += 1;
+        }
+        if inj.grid_loss_periods > 0 {
+            inj.grid_loss_periods -= 1;
+            self.stats.grid_loss_periods += 1;
+            if inj.grid_loss_periods == 0 {
+                self.set_grid_scale(self.grid_scale_cmd);
+            }
+        }
+    }
+
+    fn set_grid_scale(&mut self, k: f64) {
+        // In [0, 2] by construction (1 - grid_sag with the wire's range, or
+        // 0), so the plant cannot refuse it.
+        let _ = self.plant.apply(Event::GridScale(k));
+    }
+
+    /// Periods of `ms` milliseconds, rounded up.
+    fn ms_periods(&self, ms: u16) -> u64 {
+        (u64::from(ms) * 1_000_000).div_ceil(self.ts_ns)
+    }
+
+    /// Arms `fault` (see the crate documentation).
+    fn arm(&mut self, fault: EmuFault, param: u16) -> Result<(), EmuError> {
+        match fault {
+            EmuFault::None => {
+                self.clear_faults();
+                return Ok(());
+            }
+            EmuFault::DropSamples => self.inj.drop_samples = u32::from(param),
+            EmuFault::CorruptCrc => self.inj.corrupt_crc = u32::from(param),
+            EmuFault::FreezeCounter => self.inj.freeze_counter = u32::from(param),
+            EmuFault::DelaySamples => self.inj.delay_ns = u64::from(param) * 1_000,
+            EmuFault::BusOff => {
+                self.inj.bus_off_periods = self.ms_periods(param);
+                self.faults.insert(Faults::BUS_OFF);
+            }
+            EmuFault::OvervoltageTrip => {
+                self.tripped = true;
+                self.inj.overvoltage_trip = true;
+                self.faults.insert(Faults::OVERVOLTAGE);
+                self.pending = PWM_OFF;
+            }
+            EmuFault::PwmStuck => {
+                if self.inj.pwm_stuck_periods == 0 {
+                    self.stuck_duty = self.pending;
+                }
+                self.inj.pwm_stuck_periods = self.ms_periods(param);
+            }
+            EmuFault::GridLoss => {
+                self.inj.grid_loss_periods = self.ms_periods(param);
+                if self.inj.grid_loss_periods > 0 {
+                    self.set_grid_scale(0.0);
+                }
+            }
+            EmuFault::StuckSensor => {
+                let s = self.plant.sample();
+                let (slot, v) = match param {
+                    0 => (0, s.v_s),
+                    1 => (1, s.i_s),
+                    2 => (2, s.v_o),
+                    _ => return Err(EmuError::BadFaultParam { fault, param }),
+                };
+                self.inj.stuck_sensor[slot] = Some(v);
+            }
+            EmuFault::ShortCircuit => {
+                self.plant.apply(Event::BridgeShort(true))?;
+                self.inj.short_circuit = true;
+            }
+        }
+        self.faults.insert(Faults::EMU_INJECTED);
+        Ok(())
+    }
+
+    fn clear_faults(&mut self) {
+        let was = self.inj;
+        self.inj = InjectedFaults::default();
+        self.tripped = false;
+        self.faults
+            .remove(Faults::OVERVOLTAGE | Faults::EMU_INJECTED | Faults::BUS_OFF);
+        if was.grid_loss_periods > 0 {
+            self.set_grid_scale(self.grid_scale_cmd);
+        }
+        if was.short_circuit {
+            // BridgeShort has no parameter to refuse.
+            let _ = self.plant.apply(Event::BridgeShort(false));
+        }
+    }
+
+    /// Lockstep: receive until the answer to the last `Samples` or the
+    /// answer wait ends.
     fn wait_answer<B: Bus>(&mut self, bus: &mut B, stop: &AtomicBool) -> Result<(), EmuError> {
-        let deadline = monotonic_ns().saturating_add(self.pwm_timeout_ns);
+        let deadline = monotonic_ns().saturating_add(self.answer_wait_ns);
         loop {
             let now = monotonic_ns();
             if now >= deadline {
@@ -430,10 +796,39 @@ impl Emulator {
                 None => {}
             }
         }
-        // No answer in time: the watchdog, whatever the E2E timer says.
-        self.duty_rx.check_timeout(monotonic_ns());
-        self.watchdog_fired();
+        self.unanswered(self.ts_ns.max(self.answer_wait_ns));
         Ok(())
+    }
+
+    /// Lockstep, `Samples` withheld: no answer can come; poll once for
+    /// commands and end the period.
+    fn skip_answer<B: Bus>(&mut self, bus: &mut B) -> Result<(), EmuError> {
+        while let Some(rx) = bus.try_recv()? {
+            self.handle(&rx);
+            if self.stop_requested {
+                break;
+            }
+        }
+        self.unanswered(self.ts_ns);
+        Ok(())
+    }
+
+    /// Lockstep: a period ended without a valid answer; `ns` on the
+    /// watchdog's clock (see the crate documentation).
+    fn unanswered(&mut self, ns: u64) {
+        self.stats.unanswered_periods += 1;
+        self.unanswered_ns = self.unanswered_ns.saturating_add(ns);
+        if self.unanswered_ns >= self.pwm_timeout_ns {
+            // The E2E receiver's timer on the same clock: expired now.
+            let t = monotonic_ns().max(
+                self.duty_rx
+                    .last_fresh_ns()
+                    .saturating_add(self.pwm_timeout_ns)
+                    .saturating_add(1),
+            );
+            self.duty_rx.check_timeout(t);
+            self.watchdog_fired();
+        }
     }
 
     /// Realtime: the duty for the period starting now.
@@ -486,7 +881,7 @@ impl Emulator {
             return;
         };
         self.stats.duty_ok += 1;
-        let answers = d.sample_counter == self.last_sample;
+        let answers = self.expect_answer && d.sample_counter == self.last_sample;
         if !answers {
             self.stats.stale_duty += 1;
         }
@@ -498,6 +893,7 @@ impl Emulator {
             EmuClock::Lockstep => {
                 if answers && !self.answered {
                     self.answered = true;
+                    self.unanswered_ns = 0;
                     self.pending = if self.latched_off || self.tripped {
                         PWM_OFF
                     } else {
@@ -531,8 +927,15 @@ impl Emulator {
         }
     }
 
-    fn apply_command(&mut self, c: &EmuCommand) -> Result<(), PlantError> {
+    /// Applies a command; on error nothing has changed.
+    fn apply_command(&mut self, c: &EmuCommand) -> Result<(), EmuError> {
         let last = self.last_cmd;
+        if c.fault == EmuFault::StuckSensor && c.fault_param > 2 {
+            return Err(EmuError::BadFaultParam {
+                fault: c.fault,
+                param: c.fault_param,
+            });
+        }
         if c.load_connect != last.load_connect || c.load_resistance != last.load_resistance {
             let load = if c.load_connect {
                 Load::Resistor {
@@ -544,25 +947,17 @@ impl Emulator {
             self.plant.apply(Event::SetLoad(load))?;
         }
         if c.grid_sag != last.grid_sag {
-            self.plant.apply(Event::GridScale(1.0 - c.grid_sag))?;
+            self.grid_scale_cmd = 1.0 - c.grid_sag;
+            if self.inj.grid_loss_periods == 0 {
+                self.plant.apply(Event::GridScale(self.grid_scale_cmd))?;
+            }
         }
         if c.freq_step != last.freq_step {
             self.plant
                 .apply(Event::GridFreq(self.f_nominal_hz + c.freq_step))?;
         }
-        match c.fault {
-            EmuFault::OvervoltageTrip => {
-                self.tripped = true;
-                self.faults
-                    .insert(Faults::OVERVOLTAGE | Faults::EMU_INJECTED);
-                self.pending = PWM_OFF;
-            }
-            EmuFault::None => {
-                self.tripped = false;
-                self.faults
-                    .remove(Faults::OVERVOLTAGE | Faults::EMU_INJECTED);
-            }
-            _ => self.faults.insert(Faults::EMU_INJECTED),
+        if (c.fault, c.fault_param) != (last.fault, last.fault_param) {
+            self.arm(c.fault, c.fault_param)?;
         }
         self.last_cmd = *c;
         Ok(())

@@ -9,6 +9,14 @@
 //! run length `duration_s` or the sequence's end), which the stage then plays
 //! by its own period count (`vsc_emu::sequence`): deterministic in lockstep,
 //! and on the same sample axis `vscd --stage-sequence` measures the steps on.
+//!
+//! `--inject SEL[:PARAM]@T` (repeatable) arms fault `SEL` (an `EmuFault`
+//! label: `drop_samples`, `corrupt_crc`, `freeze_counter`, `delay_samples`,
+//! `bus_off`, `overvoltage_trip`, `pwm_stuck`, `grid_loss`, `stuck_sensor`,
+//! `short_circuit`, `none`) with `PARAM` (default 0; meaning as in
+//! `EmuCommand.fault_param`) from the first sample at plant time `T` \[s\]
+//! (sample `round(T / Ts)`), outside the command stream
+//! (`Emulator::inject`): a sequence's load commands do not clear it.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -16,11 +24,12 @@ use std::sync::atomic::AtomicBool;
 
 use anyhow::{Context, Result};
 use clap::{Parser, ValueEnum};
+use vsc_bus::Bus;
 use vsc_bus::{SocketCanBus, SocketCanOptions};
 use vsc_emu::sequence::{Sequencer, StageSide, paper_sequence};
 use vsc_emu::{EmuClock, EmuConfig, Emulator};
 use vsc_plant::{Load, PlantParams};
-use vsc_proto::{CanBase, MsgKind};
+use vsc_proto::{CanBase, EmuFault, MsgKind};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum ClockArg {
@@ -64,6 +73,99 @@ struct Cli {
     /// count (needs --config).
     #[arg(long, requires = "config")]
     sequence: bool,
+    /// Inject a fault: SEL[:PARAM]@T, e.g. drop_samples:10@0.5,
+    /// short_circuit@1.0, none@1.2 (T = plant time [s]; repeatable).
+    #[arg(long, value_parser = parse_inject)]
+    inject: Vec<Injection>,
+    /// Lockstep: wall time to wait for each answer [ms] (default: the PWM
+    /// watchdog timeout); unanswered periods count toward the watchdog.
+    #[arg(long)]
+    answer_wait_ms: Option<f64>,
+}
+
+/// One `--inject` entry.
+#[derive(Clone, Copy, Debug)]
+struct Injection {
+    fault: EmuFault,
+    param: u16,
+    t_s: f64,
+}
+
+fn parse_inject(s: &str) -> Result<Injection, String> {
+    let (sel, t) = s
+        .split_once('@')
+        .ok_or_else(|| format!("{s:?}: expected SEL[:PARAM]@T"))?;
+    let (name, param) = match sel.split_once(':') {
+        Some((n, p)) => (
+            n,
+            p.parse::<u16>()
+                .map_err(|e| format!("{s:?}: PARAM {p:?}: {e}"))?,
+        ),
+        None => (sel, 0),
+    };
+    let fault = EmuFault::ALL
+        .iter()
+        .copied()
+        .find(|f| f.label() == name)
+        .ok_or_else(|| {
+            let names: Vec<_> = EmuFault::ALL.iter().map(|f| f.label()).collect();
+            format!(
+                "{s:?}: unknown fault {name:?} (one of {})",
+                names.join(", ")
+            )
+        })?;
+    let t_s: f64 = t.parse().map_err(|e| format!("{s:?}: T {t:?}: {e}"))?;
+    if !(t_s.is_finite() && t_s >= 0.0) {
+        return Err(format!("{s:?}: T must be finite and >= 0"));
+    }
+    if fault == EmuFault::StuckSensor && param > 2 {
+        return Err(format!(
+            "{s:?}: stuck_sensor takes 0 (v_s), 1 (i_s) or 2 (v_o)"
+        ));
+    }
+    Ok(Injection { fault, param, t_s })
+}
+
+/// Runs `periods` periods, arming each injection at its sample.
+fn run_with_injections<B: Bus>(
+    emu: &mut Emulator,
+    bus: &mut B,
+    stop: &AtomicBool,
+    periods: u64,
+    injections: &[Injection],
+) -> Result<()> {
+    let ts_s = emu.sampling_period_ns() as f64 * 1e-9;
+    let mut at: Vec<(u64, Injection)> = injections
+        .iter()
+        .map(|i| ((i.t_s / ts_s).round() as u64, *i))
+        .collect();
+    at.sort_by_key(|(k, _)| *k);
+    let mut done = 0u64;
+    for (k, inj) in at {
+        if k > done {
+            let n = (k - done).min(periods - done);
+            let before = emu.stats().periods;
+            emu.run_periods(bus, stop, n)?;
+            let ran = emu.stats().periods - before;
+            done += ran;
+            if ran < n {
+                // Stopped early: a signal or a DaemonStatus in state shutdown.
+                return Ok(());
+            }
+        }
+        if done >= periods || stop.load(std::sync::atomic::Ordering::Relaxed) {
+            return Ok(());
+        }
+        emu.inject(inj.fault, inj.param)?;
+        eprintln!(
+            "vsc-emu: injected {}:{} from sample {done}",
+            inj.fault, inj.param
+        );
+    }
+    if done < periods {
+        emu.run_periods(bus, stop, periods - done)?;
+    }
+    Ok(())
 }
 
 fn parse_u16(s: &str) -> Result<u16, String> {
@@ -117,6 +219,9 @@ fn main() -> Result<()> {
     cfg.pwm_timeout_ns = ms_to_ns(cli.pwm_timeout_ms, "--pwm-timeout-ms")?;
     cfg.status_period_ns = ms_to_ns(cli.status_period_ms, "--status-period-ms")?;
     let mut emu = Emulator::new(&cfg)?;
+    if let Some(ms) = cli.answer_wait_ms {
+        emu.set_answer_wait_ns(ms_to_ns(ms, "--answer-wait-ms")?);
+    }
 
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
@@ -165,10 +270,10 @@ fn main() -> Result<()> {
         );
         applied = Some(seq.applied());
         let mut side = StageSide::new(bus, cfg.base, seq);
-        emu.run_periods(&mut side, &stop, periods)?;
+        run_with_injections(&mut emu, &mut side, &stop, periods, &cli.inject)?;
         bus = side.into_inner();
     } else {
-        emu.run_periods(&mut bus, &stop, periods)?;
+        run_with_injections(&mut emu, &mut bus, &stop, periods, &cli.inject)?;
     }
     if let Some(a) = applied {
         let at: Vec<String> = a
@@ -181,6 +286,18 @@ fn main() -> Result<()> {
         println!("vsc-emu: sequence steps at samples {}", at.join(", "));
     }
     let s = emu.stats();
+    println!(
+        "vsc-emu: injected: dropped {} corrupted {} repeated {} delayed {} bus-off frames {} \
+         unanswered {} stuck-pwm periods {} grid-loss periods {}",
+        s.samples_dropped,
+        s.samples_corrupted,
+        s.samples_repeated,
+        s.samples_delayed,
+        s.bus_off_frames,
+        s.unanswered_periods,
+        s.pwm_stuck_periods,
+        s.grid_loss_periods
+    );
     println!(
         "vsc-emu: periods {} samples {} status {} duty ok {} bad {} stale {} pwm_timeouts {} \
          commands {} rejected {} overruns {} tx_full {} max_vo {:.2} V plant time {:.4} s \

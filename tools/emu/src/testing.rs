@@ -4,7 +4,9 @@
 //! Not the daemon: [`run_controller_peer`] answers each `Samples` frame with
 //! the `Duty` a [`vsc_control::Controller`] computes (enabling it once the
 //! PLL locks, as `vsc-sim` does), sends scheduled `EmuCommand`s, and records
-//! what it saw. [`reference_frames`] runs the same controller against the
+//! what it saw, including each `Samples` frame's E2E classification (and,
+//! with [`PeerConfig::e2e_discard`], it ignores unusable frames as the
+//! daemon does). [`reference_frames`] runs the same controller against the
 //! same plant in one thread, with the samples and the modulation passed
 //! through the codec exactly as the bus carries them: an emulator in
 //! lockstep over any bus must produce exactly these `Samples` frames.
@@ -14,7 +16,10 @@
 use vsc_bus::{Bus, BusError, Frame, monotonic_ns};
 use vsc_control::{Controller, Duty as PlantDuty, Samples as CtlSamples};
 use vsc_plant::{Event, Load, Plant, PlantError, PlantParams, Schedule};
-use vsc_proto::{CanBase, Counter, Duty, EmuCommand, Message, MsgKind, Samples, decode, encode};
+use vsc_proto::{
+    CanBase, Counter, Duty, E2eConfig, E2eCounters, E2eReceiver, E2eStatus, EmuCommand, Message,
+    MsgKind, Samples, decode, encode,
+};
 
 /// An `EmuCommand` to send so that it acts before `Samples` number `at_sample`
 /// (0-based) is taken: it goes out just before the `Duty` answering
@@ -43,6 +48,14 @@ pub struct PeerConfig {
     pub max_samples: u64,
     /// Return when no frame arrives for this long \[ns\].
     pub idle_timeout_ns: u64,
+    /// Neither run the controller on nor answer `Samples` frames the E2E
+    /// check finds unusable (repeated counter, wrong sequence), as the
+    /// daemon does; they are still logged. (Frames with a wrong CRC do not
+    /// decode and are never answered.)
+    pub e2e_discard: bool,
+    /// From this `Samples` index on, answer with `pwm_enable = false`
+    /// (`u64::MAX`: never).
+    pub disable_from: u64,
 }
 
 impl PeerConfig {
@@ -55,6 +68,8 @@ impl PeerConfig {
             resume_at: u64::MAX,
             max_samples,
             idle_timeout_ns: 2_000_000_000,
+            e2e_discard: false,
+            disable_from: u64::MAX,
         }
     }
 }
@@ -66,6 +81,15 @@ pub struct PeerLog {
     pub frames: Vec<Frame>,
     /// Their decoded bus voltage \[V\].
     pub v_o: Vec<f64>,
+    /// Their decoded grid voltage \[V\].
+    pub v_s: Vec<f64>,
+    /// Their decoded line current \[A\].
+    pub i_s: Vec<f64>,
+    /// E2E class of every frame received under the `Samples` id, in order
+    /// (corrupted ones included, which are not in `frames`).
+    pub e2e_status: Vec<E2eStatus>,
+    /// The E2E receiver's counters (max counter jump 14, no timeout).
+    pub e2e: E2eCounters,
     /// Their `pwm_active` flags.
     pub pwm_active: Vec<bool>,
     /// Their receive times \[ns, CLOCK_MONOTONIC\].
@@ -110,10 +134,16 @@ pub fn run_controller_peer<B: Bus>(
     let mut log = PeerLog {
         frames: Vec::with_capacity(cap),
         v_o: Vec::with_capacity(cap),
+        v_s: Vec::with_capacity(cap),
+        i_s: Vec::with_capacity(cap),
         pwm_active: Vec::with_capacity(cap),
         t_rx_ns: Vec::with_capacity(cap),
+        e2e_status: Vec::with_capacity(cap),
         ..PeerLog::default()
     };
+    // Accept any counter jump (the fault tests drop frames) and never time out.
+    let e2e_cfg = E2eConfig::new(Counter::MAX, u64::MAX).map_err(|_| BusError::Io(0))?;
+    let mut e2e = E2eReceiver::new(MsgKind::Samples, e2e_cfg, 0);
     let mut duty_counter = Counter::ZERO;
     let mut cmd_counter = Counter::ZERO;
     let mut next_event = 0;
@@ -125,6 +155,9 @@ pub fn run_controller_peer<B: Bus>(
             log.other_frames += 1;
             continue;
         }
+        let status = e2e.check(&rx.frame, rx.t_rx_ns);
+        log.e2e_status.push(status);
+        log.e2e = *e2e.counters();
         let Ok(Message::Samples(s)) = decode(&rx.frame, cfg.base) else {
             log.other_frames += 1;
             continue;
@@ -132,6 +165,8 @@ pub fn run_controller_peer<B: Bus>(
         let k = log.frames.len() as u64;
         log.frames.push(rx.frame);
         log.v_o.push(s.v_o);
+        log.v_s.push(s.v_s);
+        log.i_s.push(s.i_s);
         log.pwm_active.push(s.pwm_active);
         log.t_rx_ns.push(rx.t_rx_ns);
         while let Some(ev) = cfg.events.get(next_event) {
@@ -144,7 +179,16 @@ pub fn run_controller_peer<B: Bus>(
             }
             next_event += 1;
         }
-        let d = control_step(ctl, &s);
+        if cfg.e2e_discard && !status.is_usable() {
+            continue;
+        }
+        let mut d = control_step(ctl, &s);
+        if k >= cfg.disable_from {
+            d = PlantDuty {
+                m: 0.0,
+                enable: false,
+            };
+        }
         if k < cfg.answer_below || k >= cfg.resume_at {
             let counter = Counter::new(rx.frame.counter()).unwrap_or(Counter::ZERO);
             bus.send(&encode(&duty_msg(d, counter), duty_counter, cfg.base).frame)?;

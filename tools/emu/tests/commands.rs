@@ -42,8 +42,10 @@ fn commands_act_on_the_plant_and_shutdown_stops_the_run() {
         Some(match k {
             9 => Message::EmuCommand(sag),
             19 => Message::EmuCommand(EmuCommand {
+                // Zero frames: counted and flagged, the sample stream
+                // stays whole (tests/faults.rs covers the drop itself).
                 fault: EmuFault::DropSamples,
-                fault_param: 3,
+                fault_param: 0,
                 ..sag
             }),
             29 => Message::EmuCommand(EmuCommand {
@@ -132,8 +134,10 @@ fn commands_act_on_the_plant_and_shutdown_stops_the_run() {
     // PWM on (Duty enable) until the trip, off after it; the fault flag follows.
     assert!(samples[20].pwm_active && samples[39].pwm_active);
     assert!(samples[40..].iter().all(|s| !s.pwm_active && s.stage_fault));
+    // An injected test fault is not one the stage detects: only
+    // StageStatus's emu_injected says it is active.
     assert!(
-        !samples[5].stage_fault && samples[25].stage_fault,
+        !samples[5].stage_fault && !samples[25].stage_fault,
         "injected fault flag"
     );
     // StageStatus every 20 periods, reporting running, then fault.

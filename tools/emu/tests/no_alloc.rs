@@ -1,6 +1,7 @@
 //! The RT path allocates nothing after start-up: `Emulator::run` over the
-//! loopback bus (Samples, StageStatus, Duty, an EmuCommand, the watchdog),
-//! in both clocks, is watched by a counting global allocator that counts
+//! loopback bus (Samples, StageStatus, Duty, EmuCommands with injected
+//! faults: a dropped and delayed samples, a stuck sensor, a short; the
+//! watchdog), in both clocks, is watched by a counting global allocator that counts
 //! only on the emulator's thread.
 
 mod common;
@@ -13,6 +14,18 @@ use vsc_bus::LoopbackBus;
 use vsc_emu::alloc_count::{CountingAlloc, allocations_on_this_thread};
 use vsc_emu::testing::{PeerConfig, PeerEvent, run_controller_peer};
 use vsc_emu::{EmuClock, Emulator};
+use vsc_proto::{EmuCommand, EmuFault};
+
+fn fault(at_sample: u64, fault: EmuFault, fault_param: u16) -> PeerEvent {
+    PeerEvent {
+        at_sample,
+        cmd: EmuCommand {
+            fault,
+            fault_param,
+            ..EmuCommand::default()
+        },
+    }
+}
 
 #[global_allocator]
 static GLOBAL: CountingAlloc = CountingAlloc;
@@ -22,11 +35,20 @@ fn allocations_during(clock: EmuClock) -> (u64, vsc_emu::EmuStats) {
     const N: u64 = 3_000;
     let cfg = example2();
     let (mut emu_bus, mut peer_bus) = LoopbackBus::pair(256);
-    let mut pc = PeerConfig::new(BASE, N);
-    pc.events = vec![PeerEvent {
-        at_sample: 1_500,
-        cmd: load_cmd(true),
-    }];
+    // One Samples is dropped, so the peer sees N - 1.
+    let mut pc = PeerConfig::new(BASE, N - 1);
+    pc.events = vec![
+        fault(1_000, EmuFault::DropSamples, 1),
+        fault(1_050, EmuFault::DelaySamples, 100),
+        fault(1_100, EmuFault::StuckSensor, 1),
+        fault(1_150, EmuFault::ShortCircuit, 0),
+        fault(1_152, EmuFault::GridLoss, 1),
+        fault(1_200, EmuFault::None, 0),
+        PeerEvent {
+            at_sample: 1_500,
+            cmd: load_cmd(true),
+        },
+    ];
     // A gap in the answers exercises the watchdog too: longer than the
     // timeout in plant time (realtime), or any gap (lockstep, where the
     // timeout is long so that a slow machine cannot add expiries).
@@ -51,14 +73,18 @@ fn allocations_during(clock: EmuClock) -> (u64, vsc_emu::EmuStats) {
         .expect("ok");
     let n = allocations_on_this_thread() - before;
     let (log, _bus) = peer.join().expect("peer thread");
-    assert!(log.expect("peer ok").frames.len() as u64 >= N - 1);
+    assert!(log.expect("peer ok").frames.len() as u64 >= N - 2);
     (n, stats)
 }
 
 #[test]
 fn lockstep_run_does_not_allocate() {
     let (n, stats) = allocations_during(EmuClock::Lockstep);
-    let ok = stats.commands_applied == 1 && stats.status_sent > 0 && stats.pwm_timeouts >= 1;
+    let ok = stats.commands_applied == 7
+        && stats.samples_dropped == 1
+        && (149..=152).contains(&stats.samples_delayed)
+        && stats.status_sent > 0
+        && stats.pwm_timeouts >= 1;
     assert!(
         ok,
         "the run exercised commands, status and the watchdog: {stats:?}"
@@ -69,7 +95,11 @@ fn lockstep_run_does_not_allocate() {
 #[test]
 fn realtime_run_does_not_allocate() {
     let (n, stats) = allocations_during(EmuClock::Realtime);
-    let ok = stats.commands_applied == 1 && stats.status_sent > 0 && stats.pwm_timeouts >= 1;
+    let ok = stats.commands_applied == 7
+        && stats.samples_dropped == 1
+        && (149..=152).contains(&stats.samples_delayed)
+        && stats.status_sent > 0
+        && stats.pwm_timeouts >= 1;
     assert!(
         ok,
         "the run exercised commands, status and the watchdog: {stats:?}"

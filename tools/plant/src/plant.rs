@@ -17,6 +17,9 @@
 //!   ripple-free current. The pulse edges `Ts (1 -+ |m|)/2` are computed in
 //!   closed form and the ODE is integrated between them.
 //! - PWM enabled, [`Fidelity::Averaged`]: `q = m`.
+//! - AC-side bridge short ([`Event::BridgeShort`], either fidelity, PWM
+//!   enabled or not): `q = 0`, so `Ls di_s/dt = v_s - Rs i_s` and the bus
+//!   only feeds the load.
 //! - PWM disabled (either fidelity): a diode bridge. `q = sign(i_s)` while
 //!   current flows; a conduction interval starts when `|v_s|` exceeds `v_o`
 //!   (located by linear interpolation inside the substep) and ends when
@@ -99,6 +102,8 @@ pub struct PlantState {
     pub v_o: f64,
     /// Present load.
     pub load: Load,
+    /// The bridge's AC terminals are shorted ([`Event::BridgeShort`]).
+    pub bridge_short: bool,
     /// Energy counters.
     pub energy: EnergyAccount,
 }
@@ -142,6 +147,8 @@ pub struct Plant {
     tau: f64,
     schedule: Vec<(f64, Event)>,
     next_event: usize,
+    /// AC-side bridge short ([`Event::BridgeShort`]).
+    shorted: bool,
     /// Whether the three energy integrals are maintained (see
     /// [`Plant::set_energy_accounting`]).
     energy: bool,
@@ -203,6 +210,7 @@ impl Plant {
             tau: 0.0,
             schedule: schedule.entries().to_vec(),
             next_event: 0,
+            shorted: false,
             energy: true,
             lin_ts: LinTs {
                 a: 0.0,
@@ -261,6 +269,7 @@ impl Plant {
             i_s: self.x.i,
             v_o: self.x.v,
             load: self.load,
+            bridge_short: self.shorted,
             energy: EnergyAccount {
                 grid_j: self.x.eg,
                 resistive_j: self.x.er,
@@ -323,6 +332,7 @@ impl Plant {
         // The test below only passes with no event pending, when
         // `apply_due` would have nothing to do; the general path calls it.
         if duty.enable
+            && !self.shorted
             && self.params.fidelity == Fidelity::Averaged
             && self.tau == 0.0
             && dt == self.ts
@@ -376,6 +386,9 @@ impl Plant {
     /// (as an offset within the half carrier period).
     #[inline]
     fn segment(&self, enable: bool, m: f64) -> (Bridge, f64) {
+        if self.shorted {
+            return (Bridge::Q(0.0), self.ts);
+        }
         if !enable {
             return (Bridge::Diode, self.ts);
         }
@@ -424,6 +437,7 @@ impl Plant {
                 self.grid.set_f_hz(f);
                 self.vs = self.grid.v_now();
             }
+            Event::BridgeShort(on) => self.shorted = on,
         }
     }
 

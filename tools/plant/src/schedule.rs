@@ -1,4 +1,5 @@
-//! Timed and immediate commands to the emulated plant.
+//! Timed and immediate commands to the emulated plant (load, grid
+//! sag/swell and frequency, a bridge short).
 //!
 //! A [`Schedule`] is built (and validated, and sorted by time) once, at
 //! construction; [`crate::Plant::step`] applies each entry at its exact time by
@@ -19,6 +20,13 @@ pub enum Event {
     GridScale(f64),
     /// Set the grid frequency \[Hz\], in [10, 200]; the phase stays continuous.
     GridFreq(f64),
+    /// Short the bridge's AC terminals (`true`) or remove the short
+    /// (`false`): the bridge output voltage is 0 whatever the PWM does (both
+    /// fidelities; PWM enabled or not), so the grid drives `i_s` through
+    /// `Ls`, `Rs` alone (`Ls di_s/dt = v_s - Rs i_s`, about 40 A in 1 ms
+    /// from a grid peak with Table 1's reactor) and no current reaches the
+    /// DC bus, which only the load discharges.
+    BridgeShort(bool),
 }
 
 impl Event {
@@ -30,6 +38,7 @@ impl Event {
             Event::GridFreq(f) => {
                 require((10.0..=200.0).contains(&f), "GridFreq", f, "[10, 200] Hz")
             }
+            Event::BridgeShort(_) => Ok(()),
         }
     }
 }

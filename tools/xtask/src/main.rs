@@ -4,7 +4,7 @@
 //!   suite, then the vcan tests (natively where the kernel has vcan,
 //!   otherwise in a throwaway microVM the harness provisions itself; see
 //!   [`vm`]). `.ci/run` calls exactly this;
-//! - `cargo xtask vcan`: only the vcan tests;
+//! - `cargo xtask vcan [TEST...]`: only the vcan tests (or only those named);
 //! - `cargo xtask vcan-realtime`: the realtime rig run (timer-mode daemon
 //!   against the free-running stage), kept out of `test` because under TCG it
 //!   fails by chance (see [`vm::realtime_tests`]);
@@ -15,11 +15,15 @@
 //!   (see `bench.rs`);
 //! - `cargo xtask bench-vcan`: the sample -> duty round trip over vcan against
 //!   a raw socket echo (natively or in the microVM; see `bench.rs`).
+//! - `cargo xtask fuzz-build [RUNS]`: build the cargo-fuzz targets of `fuzz/`
+//!   on the stable toolchain (coverage-instrumented, no sanitizer) and run
+//!   each for RUNS inputs (default 20000; 0 = build only); see `fuzz/README.md`.
 //!
 //! Every step prints what it runs; the first failure stops the run with a
 //! non-zero exit.
 
 mod bench;
+mod units;
 mod vm;
 
 use std::path::PathBuf;
@@ -49,13 +53,19 @@ fn run(what: &str, mut cmd: Command) -> Result<()> {
     Ok(())
 }
 
-fn vcan(realtime: bool) -> Result<()> {
+/// The vcan tests (or the realtime one); with `only`, just the tests whose
+/// names are listed (a development aid: `cargo xtask vcan kill_tests`).
+fn vcan(realtime: bool, only: &[String]) -> Result<()> {
     let opts = vm::VmOptions::new(workspace_root())?;
-    let tests = if realtime {
+    let mut tests = if realtime {
         vm::realtime_tests(&opts)?
     } else {
         vm::smoke_tests(&opts)?
     };
+    if !only.is_empty() {
+        tests.retain(|t| only.contains(&t.name));
+        anyhow::ensure!(!tests.is_empty(), "no vcan test is named {only:?}");
+    }
     let report = vm::run_vcan_tests(&opts, &tests)?;
     eprintln!(
         "xtask: vcan tests ran in {:?} mode, run directory {}",
@@ -82,10 +92,11 @@ fn test() -> Result<()> {
         "warnings",
     ]);
     run("clippy", c)?;
+    units::verify(&workspace_root())?;
     let mut c = cargo();
     c.args(["test", "--workspace"]);
     run("tests", c)?;
-    vcan(false)
+    vcan(false, &[])
 }
 
 fn bench() -> Result<()> {
@@ -94,12 +105,114 @@ fn bench() -> Result<()> {
     run("benchmarks", c)
 }
 
+/// The fuzz targets of `fuzz/` and the extra seed directory each one reads.
+const FUZZ_TARGETS: [(&str, Option<&str>); 3] = [
+    ("decode_frame", None),
+    ("e2e_stream", None),
+    ("config_toml", Some("config")),
+];
+
+/// `cargo xtask fuzz-build [RUNS]`: builds `fuzz/` (its own workspace) as
+/// `cargo fuzz build -s none` would, with the stable toolchain: libFuzzer's
+/// coverage instrumentation through `-Cpasses=sancov-module` and
+/// `--cfg fuzzing`, for an explicit `--target` so build scripts and proc
+/// macros stay uninstrumented. Then runs each target for `runs` inputs from
+/// a scratch corpus under `fuzz/target/` (crashes go to `fuzz/artifacts/`).
+fn fuzz_build(args: &[String]) -> Result<()> {
+    let runs: u64 = match args.first() {
+        Some(n) => n
+            .parse()
+            .with_context(|| format!("RUNS {n:?} is not a number"))?,
+        None => 20_000,
+    };
+    let root = workspace_root();
+    let rustc = std::env::var("RUSTC").unwrap_or_else(|_| "rustc".into());
+    let vv = Command::new(&rustc)
+        .arg("-vV")
+        .output()
+        .context("running rustc -vV")?;
+    let host = String::from_utf8_lossy(&vv.stdout)
+        .lines()
+        .find_map(|l| l.strip_prefix("host: ").map(str::to_owned))
+        .context("rustc -vV names no host")?;
+    let flags = [
+        "--cfg fuzzing",
+        "-Cpasses=sancov-module",
+        "-Cllvm-args=-sanitizer-coverage-level=4",
+        "-Cllvm-args=-sanitizer-coverage-inline-8bit-counters",
+        "-Cllvm-args=-sanitizer-coverage-pc-table",
+        "-Cllvm-args=-sanitizer-coverage-trace-compares",
+        "-Cdebug-assertions",
+        "-Coverflow-checks",
+    ];
+    let mut c = cargo();
+    c.args([
+        "build",
+        "--release",
+        "--manifest-path",
+        "fuzz/Cargo.toml",
+        "--target",
+        &host,
+    ])
+    .env("RUSTFLAGS", flags.join(" "))
+    .env_remove("CARGO_ENCODED_RUSTFLAGS")
+    .env_remove("CARGO_TARGET_DIR");
+    let t0 = std::time::Instant::now();
+    run("fuzz build", c)?;
+    eprintln!(
+        "xtask: fuzz targets built in {:.1} s",
+        t0.elapsed().as_secs_f64()
+    );
+    if runs == 0 {
+        return Ok(());
+    }
+    let bin_dir = root.join("fuzz/target").join(&host).join("release");
+    for (target, seeds) in FUZZ_TARGETS {
+        let corpus = root.join("fuzz/target/xtask-corpus").join(target);
+        let artifacts = root.join("fuzz/artifacts").join(target);
+        std::fs::create_dir_all(&corpus).with_context(|| format!("creating {corpus:?}"))?;
+        std::fs::create_dir_all(&artifacts).with_context(|| format!("creating {artifacts:?}"))?;
+        let mut c = Command::new(bin_dir.join(target));
+        c.current_dir(&root)
+            .arg(format!("-runs={runs}"))
+            .arg(format!("-artifact_prefix={}/", artifacts.display()))
+            .arg(&corpus);
+        if target == "config_toml" {
+            c.arg(format!(
+                "-dict={}",
+                root.join("fuzz/config_toml.dict").display()
+            ));
+        }
+        if let Some(s) = seeds {
+            c.arg(root.join(s));
+        }
+        // libFuzzer reports every new input: keep that in a log, show it on failure.
+        let log_path = root
+            .join("fuzz/target/xtask-corpus")
+            .join(format!("{target}.log"));
+        let log = std::fs::File::create(&log_path).with_context(|| format!("{log_path:?}"))?;
+        c.stderr(log);
+        let t0 = std::time::Instant::now();
+        if let Err(e) = run(&format!("fuzz {target}"), c) {
+            let text = std::fs::read_to_string(&log_path).unwrap_or_default();
+            let lines: Vec<&str> = text.lines().collect();
+            eprintln!("{}", lines[lines.len().saturating_sub(60)..].join("\n"));
+            return Err(e.context(format!("fuzz {target}: log {}", log_path.display())));
+        }
+        eprintln!(
+            "xtask: fuzz {target}: {runs} runs in {:.1} s",
+            t0.elapsed().as_secs_f64()
+        );
+    }
+    Ok(())
+}
+
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     match args.first().map(String::as_str) {
         Some("test") | Some("ci") => test(),
-        Some("vcan") => vcan(false),
-        Some("vcan-realtime") => vcan(true),
+        Some("vcan") => vcan(false, &args[1..]),
+        Some("vcan-realtime") => vcan(true, &[]),
         Some("vcan-sh") => {
             let opts = vm::VmOptions::new(workspace_root())?;
             let snippet = args[1..].join(" ");
@@ -119,9 +232,10 @@ fn main() -> Result<()> {
         Some("bench") => bench(),
         Some("bench-rt") => bench::bench_rt(&workspace_root(), &args[1..]),
         Some("bench-vcan") => bench::bench_vcan(&workspace_root(), &args[1..]),
+        Some("fuzz-build") => fuzz_build(&args[1..]),
         _ => {
             eprintln!(
-                "usage: cargo xtask <test|ci|vcan|vcan-realtime|vcan-sh SNIPPET|vcan-provision|bench|bench-rt|bench-vcan>"
+                "usage: cargo xtask <test|ci|vcan [TEST...]|vcan-realtime|vcan-sh SNIPPET|vcan-provision|bench|bench-rt|bench-vcan|fuzz-build [RUNS]>"
             );
             std::process::exit(2)
         }

@@ -358,14 +358,19 @@ fn binary_from_message(msg: &serde_json::Value, bin: &str) -> Option<PathBuf> {
 /// rig runs' checkers (all ignored) and is run by [`rig_tests`] alone.
 pub fn smoke_tests(opts: &VmOptions) -> Result<Vec<GuestTest>> {
     let bins = build_test_binaries(opts, "vsc-vcan-tests", &["vcan"])?;
+    let emu = build_binary(opts, "vsc-emu", "vsc-emu")?;
+    let vscd = build_binary(opts, "vscd", "vscd")?;
     let mut tests: Vec<GuestTest> = bins
         .iter()
         .filter(|b| b.kind.iter().any(|k| k == "test") && b.name != RIG_CHECKS)
         .map(|b| {
+            // kill_tests runs the binaries as processes (by these paths).
             b.to_test(
                 &["--test-threads=1", "--nocapture"],
-                Duration::from_secs(90),
+                Duration::from_secs(if b.name == "kill_tests" { 400 } else { 90 }),
             )
+            .with_env("VSC_VSCD_BIN", &vscd)
+            .with_env("VSC_EMU_BIN", &emu)
         })
         .collect();
     ensure!(
@@ -376,13 +381,11 @@ pub fn smoke_tests(opts: &VmOptions) -> Result<Vec<GuestTest>> {
         .iter()
         .find(|b| b.name == "emu_lockstep")
         .context("vsc-vcan-tests has no emu_lockstep test")?;
-    let emu = build_binary(opts, "vsc-emu", "vsc-emu")?;
     tests.push(emu_process_test(opts, peer, &emu));
     let checks = bins
         .iter()
         .find(|b| b.name == RIG_CHECKS)
         .with_context(|| format!("vsc-vcan-tests has no {RIG_CHECKS} test"))?;
-    let vscd = build_binary(opts, "vscd", "vscd")?;
     tests.extend(
         rig_tests(opts, checks, &emu, &vscd)
             .into_iter()

@@ -1,0 +1,488 @@
+//! Kill and fault-injection tests over a real vcan interface, with the real
+//! binaries as separate processes (`vscd --interface`, `vsc-emu --clock
+//! lockstep`) and this test watching the bus on a raw socket:
+//!
+//! - the daemon killed with SIGKILL: the stage's own PWM watchdog turns its
+//!   PWM off within its timeout (`--pwm-timeout-ms`);
+//! - the stage killed with SIGKILL: the daemon trips on its CAN timeout
+//!   (`bus.can_timeout_periods`), latches it, sends PWM-off Duty frames for
+//!   its hold time, and exits 4 (stopped with a latched fault) on SIGTERM;
+//! - faults the stage injects (`vsc-emu --inject`): a CRC-corruption burst
+//!   trips the daemon's E2E-rate protection, a bus-off silence trips it
+//!   (the stage's report or the CAN timeout) without overvoltage; PWM stays
+//!   off from the trip on.
+//!
+//! The binaries come from `VSC_VSCD_BIN` and `VSC_EMU_BIN` (set by the xtask
+//! harness, which builds them); without them the tests fail, never skip.
+//! Each test uses its own CAN id base so that frames of a process a failed
+//! test left behind cannot be mistaken for this one's.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+use vsc_bus::{Bus, SocketCanBus, SocketCanOptions, monotonic_ns};
+use vsc_proto::{CanBase, DaemonState, DaemonStatus, Faults, Message, decode};
+use vsc_vcan_tests::iface;
+
+/// The daemon's CAN timeout in these runs: 2000 periods = 100 ms.
+const CAN_TIMEOUT_PERIODS: u32 = 2000;
+const CAN_TIMEOUT: Duration = Duration::from_millis(100);
+/// The stage's PWM watchdog.
+const PWM_TIMEOUT: Duration = Duration::from_millis(50);
+/// What TCG adds to a wall-clock bound (scheduling stalls of tens of ms).
+const SLACK: Duration = Duration::from_millis(150);
+
+fn bin(var: &str) -> PathBuf {
+    let p = std::env::var_os(var).unwrap_or_else(|| {
+        panic!("{var} is not set: run these tests through `cargo xtask vcan`, which builds the binaries")
+    });
+    let p = PathBuf::from(p);
+    assert!(p.is_file(), "{var} = {} is not a file", p.display());
+    p
+}
+
+/// A child process of this test, killed (by its PID) when dropped.
+struct Proc {
+    name: &'static str,
+    child: Child,
+    err: PathBuf,
+}
+
+impl Proc {
+    fn spawn(name: &'static str, cmd: &mut Command, dir: &Path) -> Proc {
+        let err = dir.join(format!("{name}.err"));
+        let out = dir.join(format!("{name}.out"));
+        let child = cmd
+            .stdout(std::fs::File::create(&out).expect("out file"))
+            .stderr(std::fs::File::create(&err).expect("err file"))
+            .stdin(Stdio::null())
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+        Proc { name, child, err }
+    }
+
+    fn stderr(&self) -> String {
+        std::fs::read_to_string(&self.err).unwrap_or_default()
+    }
+
+    /// A signal to this child by its PID (not yet reaped, so not reused).
+    fn signal(&self, sig: Signal) {
+        let pid = Pid::from_raw(self.child.id() as i32);
+        kill(pid, sig).unwrap_or_else(|e| panic!("kill {} {sig}: {e}", self.name));
+    }
+
+    /// Waits for exit (at most `limit`); the exit code.
+    fn wait(&mut self, limit: Duration) -> i32 {
+        let t0 = Instant::now();
+        loop {
+            if let Some(st) = self.child.try_wait().expect("wait") {
+                return st.code().unwrap_or(-1);
+            }
+            assert!(
+                t0.elapsed() < limit,
+                "{} did not exit within {limit:?}; stderr:\n{}",
+                self.name,
+                self.stderr()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if self.child.try_wait().ok().flatten().is_none() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// A run directory and the daemon's config: design example 2 on `base`,
+/// 100 ms CAN timeout, normal scheduler (the guest has two vCPUs for the
+/// daemon, the stage and this test), no deadline fault (a lockstep period
+/// under TCG takes longer than the 50 us sampling period).
+fn setup(test: &str, base: u16, extra: &str) -> (PathBuf, PathBuf) {
+    // Under the harness's run directory (kept on the host), else a temp dir.
+    let root = std::env::var_os("VSC_RUN_DIR").map_or_else(std::env::temp_dir, PathBuf::from);
+    let dir = root.join(format!("kill-{test}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("run dir");
+    let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/example2.toml");
+    let mut text = std::fs::read_to_string(&example).expect("example2.toml");
+    text.push_str(&format!(
+        "\n# --- appended by tests/vcan/kill_tests.rs ---\n[daemon]\nstatus_hz = 0.0\n\n[rt]\npriority = 0\nmlockall = false\ntiming = \"sample\"\noverrun_limit = 0\n\n[bus]\nbase_id = {base:#x}\ncan_timeout_periods = {CAN_TIMEOUT_PERIODS}\n{extra}"
+    ));
+    let cfg = dir.join("vscd.toml");
+    std::fs::File::create(&cfg)
+        .and_then(|mut f| f.write_all(text.as_bytes()))
+        .expect("config");
+    (dir, cfg)
+}
+
+fn start_vscd(dir: &Path, cfg: &Path) -> Proc {
+    let p = Proc::spawn(
+        "vscd",
+        Command::new(bin("VSC_VSCD_BIN"))
+            .arg("--interface")
+            .arg(iface())
+            .arg(cfg)
+            .arg("-q"),
+        dir,
+    );
+    // Its socket is bound once it has reported its RT set-up.
+    let t0 = Instant::now();
+    while p.stderr().is_empty() {
+        assert!(t0.elapsed() < Duration::from_secs(60), "vscd did not start");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    p
+}
+
+/// `vsc-emu` in lockstep on `base` with a PWM watchdog of `pwm_timeout`.
+fn start_emu(dir: &Path, base: u16, pwm_timeout: Duration, extra: &[&str]) -> Proc {
+    let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/example2.toml");
+    let mut cmd = Command::new(bin("VSC_EMU_BIN"));
+    cmd.arg("--interface")
+        .arg(iface())
+        .args(["--clock", "lockstep", "--config"])
+        .arg(example)
+        .args(["--base", &format!("{base:#x}")])
+        .args(["--pwm-timeout-ms", &pwm_timeout.as_millis().to_string()])
+        .args(extra);
+    Proc::spawn("vsc-emu", &mut cmd, dir)
+}
+
+/// What the watcher saw, frame by frame.
+#[derive(Clone, Copy, Debug)]
+enum Seen {
+    Samples { pwm_active: bool, stage_fault: bool },
+    Duty { pwm_enable: bool },
+    Daemon(DaemonStatus),
+}
+
+struct Watcher {
+    bus: SocketCanBus,
+    base: CanBase,
+}
+
+impl Watcher {
+    fn open(base: u16) -> Watcher {
+        let bus = SocketCanBus::open(&iface(), &SocketCanOptions::default())
+            .unwrap_or_else(|e| panic!("watcher socket on {}: {e}", iface()));
+        Watcher {
+            bus,
+            base: CanBase::new(base).expect("valid base"),
+        }
+    }
+
+    /// The next frame of this base before `deadline`, with its receive time.
+    fn next(&mut self, deadline: Instant) -> Option<(Instant, Seen)> {
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return None;
+            }
+            let rx = self
+                .bus
+                .recv_until(monotonic_ns() + left.as_nanos() as u64)
+                .expect("watcher receive")?;
+            let seen = match decode(&rx.frame, self.base) {
+                Ok(Message::Samples(s)) => Seen::Samples {
+                    pwm_active: s.pwm_active,
+                    stage_fault: s.stage_fault,
+                },
+                Ok(Message::Duty(d)) => Seen::Duty {
+                    pwm_enable: d.pwm_enable,
+                },
+                Ok(Message::DaemonStatus(d)) => Seen::Daemon(d),
+                _ => continue,
+            };
+            return Some((Instant::now(), seen));
+        }
+    }
+
+    /// Waits (at most `limit`) for a frame `pred` accepts.
+    fn until(&mut self, limit: Duration, what: &str, pred: impl FnMut(&Seen) -> bool) -> Instant {
+        self.try_until(limit, pred)
+            .unwrap_or_else(|| panic!("no {what} within {limit:?}"))
+    }
+
+    fn try_until(
+        &mut self,
+        limit: Duration,
+        mut pred: impl FnMut(&Seen) -> bool,
+    ) -> Option<Instant> {
+        let deadline = Instant::now() + limit;
+        while let Some((t, s)) = self.next(deadline) {
+            if pred(&s) {
+                return Some(t);
+            }
+        }
+        None
+    }
+
+    /// Everything until `deadline`.
+    fn collect(&mut self, limit: Duration) -> Vec<(Instant, Seen)> {
+        let deadline = Instant::now() + limit;
+        std::iter::from_fn(|| self.next(deadline)).collect()
+    }
+}
+
+/// Waits until the daemon reports Running and the stage's PWM switches.
+fn wait_running(w: &mut Watcher, procs: &[&Proc]) {
+    let running = w.try_until(
+        Duration::from_secs(90),
+        |s| matches!(s, Seen::Daemon(d) if d.state == DaemonState::Running),
+    );
+    let switching = running.and_then(|_| {
+        w.try_until(Duration::from_secs(10), |s| {
+            matches!(
+                s,
+                Seen::Samples {
+                    pwm_active: true,
+                    ..
+                }
+            )
+        })
+    });
+    if switching.is_none() {
+        let logs: Vec<String> = procs
+            .iter()
+            .map(|p| format!("--- {} stderr:\n{}", p.name, p.stderr()))
+            .collect();
+        panic!(
+            "the daemon did not reach Running with PWM on (running seen: {})\n{}",
+            running.is_some(),
+            logs.join("\n")
+        );
+    }
+}
+
+#[test]
+fn daemon_killed_the_stage_disables_pwm_within_its_watchdog_timeout() {
+    let base = 0x300;
+    let (dir, cfg) = setup("daemon", base, "");
+    let mut w = Watcher::open(base);
+    let mut vscd = start_vscd(&dir, &cfg);
+    let mut emu = start_emu(&dir, base, PWM_TIMEOUT, &[]);
+    wait_running(&mut w, &[&vscd, &emu]);
+
+    vscd.signal(Signal::SIGKILL);
+    let t_kill = Instant::now();
+    // The first Samples frame after the watchdog: PWM off, and the stage
+    // flags its fault (PWM_WATCHDOG; StageStatus comes only every 200
+    // periods, 10 s of wall time at one 50 ms watchdog wait per period).
+    let t_off = w.until(
+        PWM_TIMEOUT + SLACK + Duration::from_secs(1),
+        "Samples with PWM off",
+        |s| {
+            matches!(
+                s,
+                Seen::Samples {
+                    pwm_active: false,
+                    stage_fault: true
+                }
+            )
+        },
+    );
+    let took = t_off.saturating_duration_since(t_kill);
+    eprintln!(
+        "daemon SIGKILL -> stage PWM off: {:.1} ms (watchdog {PWM_TIMEOUT:?})",
+        took.as_secs_f64() * 1e3
+    );
+    assert!(
+        took <= PWM_TIMEOUT + SLACK,
+        "PWM off {took:?} after the kill"
+    );
+    // And it stays off: nothing answers any more.
+    let later = w.collect(Duration::from_millis(300));
+    assert!(
+        later.iter().all(|(_, s)| !matches!(
+            s,
+            Seen::Samples {
+                pwm_active: true,
+                ..
+            } | Seen::Duty { .. }
+        )),
+        "{later:?}"
+    );
+    assert_eq!(vscd.wait(Duration::from_secs(5)), -1, "vscd was killed");
+    emu.signal(Signal::SIGTERM);
+    assert_eq!(emu.wait(Duration::from_secs(10)), 0, "{}", emu.stderr());
+}
+
+#[test]
+fn stage_killed_the_daemon_trips_on_its_can_timeout_and_holds_pwm_off() {
+    let base = 0x340;
+    let (dir, cfg) = setup("stage", base, "");
+    let mut w = Watcher::open(base);
+    let mut vscd = start_vscd(&dir, &cfg);
+    let mut emu = start_emu(&dir, base, PWM_TIMEOUT, &[]);
+    wait_running(&mut w, &[&vscd, &emu]);
+
+    emu.signal(Signal::SIGKILL);
+    let t_kill = Instant::now();
+    let frames = w.collect(CAN_TIMEOUT + SLACK + Duration::from_millis(400));
+    let trip = frames
+        .iter()
+        .find_map(|(t, s)| match s {
+            Seen::Daemon(d) if d.state == DaemonState::Fault => Some((*t, d.faults)),
+            _ => None,
+        })
+        .unwrap_or_else(|| panic!("no Fault status after the kill: {frames:?}"));
+    let took = trip.0.saturating_duration_since(t_kill);
+    eprintln!(
+        "stage SIGKILL -> daemon Fault ({}): {:.1} ms (CAN timeout {CAN_TIMEOUT:?})",
+        trip.1.names().collect::<Vec<_>>().join(","),
+        took.as_secs_f64() * 1e3
+    );
+    assert!(trip.1.contains(Faults::CAN_TIMEOUT), "{:?}", trip.1);
+    assert!(
+        took <= CAN_TIMEOUT + SLACK,
+        "tripped {took:?} after the kill"
+    );
+    // The safe-state hold: PWM-off Duty frames, none enabled after the trip.
+    let after: Vec<_> = frames.iter().filter(|(t, _)| *t >= trip.0).collect();
+    let duties: Vec<bool> = after
+        .iter()
+        .filter_map(|(_, s)| match s {
+            Seen::Duty { pwm_enable } => Some(*pwm_enable),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        duties.len() >= 5,
+        "{} PWM-off frames in the hold",
+        duties.len()
+    );
+    assert!(duties.iter().all(|on| !on), "enabled PWM after the trip");
+    // Still in Fault (latched) while the daemon lives on.
+    w.until(
+        Duration::from_secs(2),
+        "DaemonStatus fault",
+        |s| matches!(s, Seen::Daemon(d) if d.state == DaemonState::Fault),
+    );
+    assert_eq!(emu.wait(Duration::from_secs(5)), -1, "vsc-emu was killed");
+    vscd.signal(Signal::SIGTERM);
+    let rc = vscd.wait(Duration::from_secs(20));
+    assert_eq!(
+        rc,
+        4,
+        "exit code of a stop with a latched fault; stderr:\n{}",
+        vscd.stderr()
+    );
+    assert!(vscd.stderr().contains("can_timeout"), "{}", vscd.stderr());
+}
+
+/// Runs the pair with `inject` on the stage (PWM watchdog `pwm_ms`, lockstep
+/// answer wait `wait_ms`) and returns the daemon's first Fault status and
+/// whether any enabled Duty followed it. The trip must not come before the
+/// injection at sample 12 000 (0.6 s): vscd's event log stamps a trip with
+/// the newest sample it received, 11 999 for a timeout that the withheld or
+/// rejected frames from 12 000 on caused.
+fn injected(
+    test: &str,
+    base: u16,
+    cfg_extra: &str,
+    inject: &str,
+    pwm_ms: u64,
+    wait_ms: u64,
+) -> (Faults, bool, String) {
+    let (dir, cfg) = setup(test, base, cfg_extra);
+    let mut w = Watcher::open(base);
+    let mut vscd = start_vscd(&dir, &cfg);
+    let wait = wait_ms.to_string();
+    let mut emu = start_emu(
+        &dir,
+        base,
+        Duration::from_millis(pwm_ms),
+        &["--inject", inject, "--answer-wait-ms", &wait],
+    );
+    let mut tripped = None;
+    let mut enabled_after = false;
+    let deadline = Instant::now() + Duration::from_secs(90);
+    while let Some((_, s)) = w.next(deadline) {
+        if let Ok(Some(st)) = emu.child.try_wait() {
+            panic!("vsc-emu exited ({st}):\n{}", emu.stderr());
+        }
+        match s {
+            Seen::Daemon(d) if d.state == DaemonState::Fault && tripped.is_none() => {
+                tripped = Some(d.faults);
+            }
+            Seen::Duty { pwm_enable: true } if tripped.is_some() => enabled_after = true,
+            _ => {}
+        }
+        if tripped.is_some() {
+            // A few more frames to see that PWM stays off.
+            for (_, s) in w.collect(Duration::from_millis(300)) {
+                if matches!(s, Seen::Duty { pwm_enable: true }) {
+                    enabled_after = true;
+                }
+            }
+            break;
+        }
+    }
+    vscd.signal(Signal::SIGTERM);
+    let rc = vscd.wait(Duration::from_secs(20));
+    emu.signal(Signal::SIGTERM);
+    let _ = emu.wait(Duration::from_secs(10));
+    let faults = tripped.unwrap_or_else(|| panic!("{inject}: no trip; vscd:\n{}", vscd.stderr()));
+    let err = vscd.stderr();
+    assert_eq!(rc, 4, "{inject}: vscd exit code; stderr:\n{err}");
+    // "vscd: [t s, sample N] running -> fault (trip) ..."
+    let trip_sample: u64 = err
+        .lines()
+        .find(|l| l.contains("-> fault"))
+        .and_then(|l| l.split("sample ").nth(1))
+        .and_then(|r| r.split(']').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{inject}: no trip line in\n{err}"));
+    assert!(
+        trip_sample >= 11_999,
+        "{inject}: tripped at sample {trip_sample}, before the fault\n{err}"
+    );
+    (faults, enabled_after, err)
+}
+
+#[test]
+fn a_crc_corruption_burst_trips_the_e2e_rate_protection() {
+    // 100 corrupted Samples from 0.6 s (after the ramp).
+    // The daemon allows 5 errors per 0.1 s window here: under TCG a
+    // corrupted (so unanswered) lockstep period takes 2-5 ms of wall time,
+    // and 21 of them would come close to the 100 ms CAN timeout, which
+    // would then trip first. Stage watchdog 50 ms at 2 ms
+    // per unanswered period: 25 corrupted frames in a row gate its PWM,
+    // after the daemon's trip on the 6th.
+    let (faults, enabled_after, err) = injected(
+        "crc",
+        0x380,
+        "\n[protect]\ne2e_max_errors = 5\n",
+        "corrupt_crc:100@0.6",
+        50,
+        2,
+    );
+    assert!(faults.contains(Faults::E2E_ERRORS), "{faults:?}\n{err}");
+    assert!(!enabled_after, "enabled PWM after the trip");
+}
+
+#[test]
+fn a_stage_bus_off_trips_the_daemon_without_overvoltage() {
+    // The stage stays off the bus for 400 ms of plant time from 0.6 s. It
+    // withholds its frames without waiting, gates its PWM after its 2 ms
+    // watchdog, and reports the bus-off when it is back: the daemon trips
+    // on that report or on its CAN timeout, whichever comes first.
+    // Stage watchdog 2 ms: 40 withheld periods (Ts each) of held duty, while
+    // a sent but unanswered sample counts the full 50 ms wait (so a slow
+    // answer under TCG does not fire it).
+    let (faults, enabled_after, err) = injected("busoff", 0x3c0, "", "bus_off:400@0.6", 2, 50);
+    assert!(
+        !faults.is_empty() && (Faults::CAN_TIMEOUT | Faults::STAGE_FAULT).contains(faults),
+        "{faults:?}\n{err}"
+    );
+    assert!(!enabled_after, "enabled PWM after the trip");
+}
