@@ -10,7 +10,11 @@
 //! - faults the stage injects (`vsc-emu --inject`): a CRC-corruption burst
 //!   trips the daemon's E2E-rate protection, a bus-off silence trips it
 //!   (the stage's report or the CAN timeout) without overvoltage; PWM stays
-//!   off from the trip on.
+//!   off from the trip on;
+//! - a bus-off error frame on the interface (as a controller's driver
+//!   delivers it through the daemon's error filter): Fault with bus_off,
+//!   latched; with `supervisor.bus_off_restarts = 1` one automatic restart,
+//!   and the next bus-off stays latched.
 //!
 //! The binaries come from `VSC_VSCD_BIN` and `VSC_EMU_BIN` (set by the xtask
 //! harness, which builds them); without them the tests fail, never skip.
@@ -187,10 +191,13 @@ impl Watcher {
             if left.is_zero() {
                 return None;
             }
-            let rx = self
-                .bus
-                .recv_until(monotonic_ns() + left.as_nanos() as u64)
-                .expect("watcher receive")?;
+            let rx = match self.bus.recv_until(monotonic_ns() + left.as_nanos() as u64) {
+                Ok(Some(rx)) => rx,
+                Ok(None) => return None,
+                // The watcher's socket sees the bus-off error frames too.
+                Err(vsc_bus::BusError::BusOff) => continue,
+                Err(e) => panic!("watcher receive: {e}"),
+            };
             let seen = match decode(&rx.frame, self.base) {
                 Ok(Message::Samples(s)) => Seen::Samples {
                     pwm_active: s.pwm_active,
@@ -485,4 +492,99 @@ fn a_stage_bus_off_trips_the_daemon_without_overvoltage() {
         "{faults:?}\n{err}"
     );
     assert!(!enabled_after, "enabled PWM after the trip");
+}
+
+/// Sends a bus-off error frame on the interface. vcan passes an error frame
+/// a raw socket sends to every socket whose error filter accepts it, as a
+/// CAN controller's driver would deliver its own.
+fn send_bus_off() {
+    send_error_frame(libc::CAN_ERR_BUSOFF);
+}
+
+/// An error frame with `bits` in its id (CAN_ERR_BUSOFF, CAN_ERR_RESTARTED).
+fn send_error_frame(bits: u32) {
+    use socketcan::{CanErrorFrame, CanFrame, CanSocket, Socket};
+    let sock = CanSocket::open(&iface()).expect("raw socket for the error frame");
+    let err = CanErrorFrame::new_error(bits, &[]).expect("an error frame");
+    sock.write_frame(&CanFrame::Error(err))
+        .expect("vcan accepts the error frame");
+}
+
+#[test]
+fn a_bus_off_error_frame_latches_and_the_restart_policy_restarts_once() {
+    // Latched (default policy): Fault with bus_off, exit 4.
+    let base = 0x400;
+    let (dir, cfg) = setup("busoff-latch", base, "");
+    let mut w = Watcher::open(base);
+    let mut vscd = start_vscd(&dir, &cfg);
+    let mut emu = start_emu(&dir, base, PWM_TIMEOUT, &[]);
+    wait_running(&mut w, &[&vscd, &emu]);
+    send_bus_off();
+    let t0 = Instant::now();
+    let trip = w.until(Duration::from_secs(2), "DaemonStatus fault (bus_off)", |s| {
+        matches!(s, Seen::Daemon(d) if d.state == DaemonState::Fault && d.faults.contains(Faults::BUS_OFF))
+    });
+    eprintln!(
+        "bus-off error frame -> daemon Fault: {:.1} ms",
+        trip.saturating_duration_since(t0).as_secs_f64() * 1e3
+    );
+    // Still latched a second later, PWM off.
+    let later = w.collect(Duration::from_secs(1));
+    assert!(
+        later
+            .iter()
+            .all(|(_, s)| !matches!(s, Seen::Duty { pwm_enable: true })),
+        "enabled PWM after the bus-off"
+    );
+    assert!(
+        later
+            .iter()
+            .any(|(_, s)| matches!(s, Seen::Daemon(d) if d.state == DaemonState::Fault)),
+        "still in Fault"
+    );
+    vscd.signal(Signal::SIGTERM);
+    assert_eq!(vscd.wait(Duration::from_secs(20)), 4, "{}", vscd.stderr());
+    emu.signal(Signal::SIGTERM);
+    let _ = emu.wait(Duration::from_secs(10));
+
+    // bus_off_restarts = 1 after 0.05 s of healthy ticks: back to Running,
+    // and a second bus-off stays latched.
+    let base = 0x440;
+    let (dir, cfg) = setup(
+        "busoff-restart",
+        base,
+        "\n[supervisor]\nbus_off_restarts = 1\nrestart_delay_s = 0.05\n",
+    );
+    let mut w = Watcher::open(base);
+    let mut vscd = start_vscd(&dir, &cfg);
+    let mut emu = start_emu(&dir, base, PWM_TIMEOUT, &[]);
+    wait_running(&mut w, &[&vscd, &emu]);
+    send_bus_off();
+    w.until(Duration::from_secs(2), "DaemonStatus fault (bus_off)", |s| {
+        matches!(s, Seen::Daemon(d) if d.state == DaemonState::Fault && d.faults.contains(Faults::BUS_OFF))
+    });
+    wait_running(&mut w, &[&vscd, &emu]);
+    // The controller's restart (what the kernel reports after restart-ms),
+    // then a second bus-off.
+    send_error_frame(libc::CAN_ERR_RESTARTED);
+    std::thread::sleep(Duration::from_millis(50));
+    send_bus_off();
+    w.until(
+        Duration::from_secs(2),
+        "the second bus-off",
+        |s| matches!(s, Seen::Daemon(d) if d.state == DaemonState::Fault),
+    );
+    let later = w.collect(Duration::from_secs(2));
+    assert!(
+        later
+            .iter()
+            .all(|(_, s)| !matches!(s, Seen::Daemon(d) if d.state != DaemonState::Fault)),
+        "the second bus-off must stay latched"
+    );
+    vscd.signal(Signal::SIGTERM);
+    assert_eq!(vscd.wait(Duration::from_secs(20)), 4, "{}", vscd.stderr());
+    let err = vscd.stderr();
+    assert_eq!(err.matches("(auto_restart)").count(), 1, "{err}");
+    emu.signal(Signal::SIGTERM);
+    let _ = emu.wait(Duration::from_secs(10));
 }

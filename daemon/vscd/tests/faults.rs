@@ -66,6 +66,10 @@ fn play(bus: &mut LoopbackBus, base: CanBase, k0: u64, n: u64, seen: &mut Seen) 
 fn can_timeout_latches_pwm_off_until_a_reset_and_stop_holds_the_safe_state() {
     let mut settings = vscd::config::load(None).expect("embedded default is valid");
     settings.file.rt.overrun_limit = 0;
+    // The scripted stage's bus sits at exactly 400 V and its current at 0:
+    // the frozen-sensor protection would rightly trip on that.
+    settings.file.protect.stuck_s = 0.0;
+    settings.file.protect.stuck_current_s = 0.0;
     let base = settings.base;
     let cfg = vscd::session::loop_config(&settings, Some(TIMEOUT_NS));
     let ctl = Controller::new(&settings.file.rig.controller).expect("controller");

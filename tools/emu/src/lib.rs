@@ -235,6 +235,9 @@ pub struct EmuStats {
     pub other_frames: u64,
     /// Sends refused by a full bus queue.
     pub tx_full: u64,
+    /// Bus-off error frames the bus reported (counted; the stage carries
+    /// on: its socket recovers with the controller, see `rx`).
+    pub bus_off_seen: u64,
     /// Realtime: period boundaries missed and skipped.
     pub overruns: u64,
     /// Highest DC-bus voltage sampled \[V\].
@@ -644,7 +647,8 @@ impl Emulator {
             if now >= until || stop.load(Ordering::Relaxed) {
                 return Ok(());
             }
-            if let Some(rx) = bus.recv_until(until.min(now.saturating_add(STOP_POLL_NS)))? {
+            if let Some(rx) = self.rx(bus.recv_until(until.min(now.saturating_add(STOP_POLL_NS))))?
+            {
                 self.handle(&rx);
             }
         }
@@ -658,7 +662,7 @@ impl Emulator {
                 .delayed
                 .front()
                 .map_or(deadline, |&(_, t)| t.min(deadline));
-            match bus.recv_until(until)? {
+            match self.rx(bus.recv_until(until))? {
                 Some(rx) => self.handle(&rx),
                 None if until >= deadline => return Ok(()),
                 None => {}
@@ -777,6 +781,20 @@ impl Emulator {
 
     /// Lockstep: receive until the answer to the last `Samples` or the
     /// answer wait ends.
+    /// A receive result: a bus-off report is counted, not fatal (the
+    /// controller restarts by itself, `restart-ms`; a real stage would gate
+    /// its PWM through its watchdog meanwhile, which this one does as soon as
+    /// Duty frames stop).
+    fn rx(&mut self, r: Result<Option<RxFrame>, BusError>) -> Result<Option<RxFrame>, EmuError> {
+        match r {
+            Err(BusError::BusOff) => {
+                self.stats.bus_off_seen += 1;
+                Ok(None)
+            }
+            r => Ok(r?),
+        }
+    }
+
     fn wait_answer<B: Bus>(&mut self, bus: &mut B, stop: &AtomicBool) -> Result<(), EmuError> {
         let deadline = monotonic_ns().saturating_add(self.answer_wait_ns);
         loop {
@@ -785,7 +803,7 @@ impl Emulator {
                 break;
             }
             let slice_end = deadline.min(now.saturating_add(STOP_POLL_NS));
-            match bus.recv_until(slice_end)? {
+            match self.rx(bus.recv_until(slice_end))? {
                 Some(rx) => {
                     self.handle(&rx);
                     if self.answered || self.stop_requested {
@@ -803,7 +821,7 @@ impl Emulator {
     /// Lockstep, `Samples` withheld: no answer can come; poll once for
     /// commands and end the period.
     fn skip_answer<B: Bus>(&mut self, bus: &mut B) -> Result<(), EmuError> {
-        while let Some(rx) = bus.try_recv()? {
+        while let Some(rx) = self.rx(bus.try_recv())? {
             self.handle(&rx);
             if self.stop_requested {
                 break;
