@@ -388,9 +388,11 @@ fn candump_log_decodes_to_what_the_daemon_recorded() {
         worst[2]
     );
 
-    // Duty: one answer per sample, in order, then the shutdown PWM-off frames.
+    // Duty: one answer per sample, in order, then the stop's PWM-off frames:
+    // one at once, then one per 50 us period without a tick for the 50 ms
+    // safe-state hold (supervisor.safe_hold_s), so at most 1 + 1000.
     assert!(
-        duties.len() >= rows.len() && duties.len() <= rows.len() + 3,
+        duties.len() >= rows.len() && duties.len() <= rows.len() + 1001,
         "{} Duty frames for {} samples",
         duties.len(),
         rows.len()

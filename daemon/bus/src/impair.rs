@@ -325,6 +325,10 @@ impl<B: Bus> Impaired<B> {
 }
 
 impl<B: Bus> Bus for Impaired<B> {
+    fn error_frames(&self) -> u64 {
+        self.inner.error_frames()
+    }
+
     fn send(&mut self, f: &Frame) -> Result<(), BusError> {
         let now = monotonic_ns();
         self.release_due(now)?;

@@ -117,6 +117,11 @@ pub trait Bus: Send {
     fn try_recv(&mut self) -> Result<Option<RxFrame>, BusError> {
         self.recv_until(0)
     }
+    /// Error frames the controller reported so far (0 where the bus has
+    /// none: the in-process loopback).
+    fn error_frames(&self) -> u64 {
+        0
+    }
 }
 
 /// CLOCK_MONOTONIC in nanoseconds (the raw clock: comparable across

@@ -289,6 +289,10 @@ impl SocketCanBus {
 }
 
 impl Bus for SocketCanBus {
+    fn error_frames(&self) -> u64 {
+        self.stats.error_frames
+    }
+
     fn send(&mut self, f: &Frame) -> Result<(), BusError> {
         let n = usize::from(f.len).min(8);
         let frame = StandardId::new(f.id)

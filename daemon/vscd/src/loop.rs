@@ -219,6 +219,8 @@ pub struct LoopOutcome {
     pub decode_errors: u64,
     /// Bus errors (send or receive).
     pub bus_errors: u64,
+    /// Error frames the CAN controller reported (SocketCAN error filter).
+    pub error_frames: u64,
     /// Records lost (ring full).
     pub records_dropped: u64,
     /// Faults seen during the run (union).
@@ -358,6 +360,7 @@ impl<B: Bus> RtLoop<B> {
             e2e: *self.e2e.counters(),
             decode_errors: self.decode_errors,
             bus_errors: self.bus_errors,
+            error_frames: self.bus.error_frames(),
             records_dropped: self.records_dropped,
             faults_seen: self.faults_seen,
             error,

@@ -98,6 +98,7 @@ impl RunReport {
                 steps,
                 rt: rt_line.split(';').next().unwrap_or(""),
                 voltage_divider: f.rig.controller.voltage_divider,
+                events: &self.events,
             },
         ));
     }

@@ -127,12 +127,37 @@ pub struct Summary {
     pub samples_lost: u64,
     /// Bus errors.
     pub bus_errors: u64,
+    /// CAN error frames reported by the controller.
+    pub error_frames: u64,
     /// Records lost (ring full).
     pub records_dropped: u64,
     /// Faults seen (DBC names).
     pub faults: Vec<&'static str>,
+    /// Supervisor state when the stop came (DBC label).
+    pub state_at_stop: &'static str,
+    /// Faults latched when the stop came (DBC names).
+    pub latched_at_stop: Vec<&'static str>,
+    /// The supervisor's transitions, in order.
+    pub transitions: Vec<TransitionFigures>,
     /// How the RT thread was scheduled (one line).
     pub rt: String,
+}
+
+/// One supervisor transition in the summary.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TransitionFigures {
+    /// Sample number of the newest sample at the time.
+    pub seq: u64,
+    /// Its time on the sample grid \[s\].
+    pub t_s: f64,
+    /// State before (DBC label).
+    pub from: &'static str,
+    /// State after.
+    pub to: &'static str,
+    /// Cause (`Cause::label`).
+    pub cause: &'static str,
+    /// Fault bits of the cause (trip, refused reset).
+    pub faults: Vec<&'static str>,
 }
 
 /// Inputs of [`summarize`] besides the loop's outcome.
@@ -152,6 +177,8 @@ pub struct RunFacts<'a> {
     pub rt: &'a str,
     /// The DC-bus loop runs every this many ticks.
     pub voltage_divider: u32,
+    /// The supervisor's transitions.
+    pub events: &'a [crate::r#loop::Event],
 }
 
 /// v_o and i_s on the sample grid from the first recorded sequence number
@@ -255,8 +282,23 @@ pub fn summarize(records: &[Record], out: &LoopOutcome, f: &RunFacts<'_>) -> Sum
         e2e_wrong_crc: out.e2e.wrong_crc,
         samples_lost: out.e2e.lost,
         bus_errors: out.bus_errors,
+        error_frames: out.error_frames,
         records_dropped: out.records_dropped,
         faults: out.faults_seen.names().collect(),
+        state_at_stop: out.state_at_stop.label(),
+        latched_at_stop: out.latched_at_stop.names().collect(),
+        transitions: f
+            .events
+            .iter()
+            .map(|e| TransitionFigures {
+                seq: e.seq,
+                t_s: e.seq as f64 * dt,
+                from: e.transition.from.label(),
+                to: e.transition.to.label(),
+                cause: e.transition.cause.label(),
+                faults: e.transition.cause.faults().names().collect(),
+            })
+            .collect(),
         rt: f.rt.to_string(),
         base_hz: 1.0 / dt,
         slow_hz: 1.0 / (dt * f64::from(f.voltage_divider.max(1))),
@@ -330,17 +372,41 @@ impl fmt::Display for Summary {
         }
         writeln!(
             f,
-            "  samples: {} stale, {} lost, {} E2E errors ({} wrong CRC); {} bus errors; {} records dropped; faults: {}",
+            "  samples: {} stale, {} lost, {} E2E errors ({} wrong CRC); {} bus errors, {} CAN error frames; {} records dropped; faults: {}",
             self.stale_samples,
             self.samples_lost,
             self.e2e_errors,
             self.e2e_wrong_crc,
             self.bus_errors,
+            self.error_frames,
             self.records_dropped,
             if self.faults.is_empty() {
                 "none".to_string()
             } else {
                 self.faults.join(", ")
+            }
+        )?;
+        let path: Vec<String> = self
+            .transitions
+            .iter()
+            .map(|t| {
+                let mut s = format!("{} ({}", t.to, t.cause);
+                if !t.faults.is_empty() {
+                    s.push_str(&format!(": {}", t.faults.join(",")));
+                }
+                s.push_str(&format!(", {:.3} s)", t.t_s));
+                s
+            })
+            .collect();
+        writeln!(
+            f,
+            "  supervisor: {}; at stop {}, latched {}",
+            path.join(" -> "),
+            self.state_at_stop,
+            if self.latched_at_stop.is_empty() {
+                "none".to_string()
+            } else {
+                self.latched_at_stop.join(", ")
             }
         )
     }
@@ -429,8 +495,25 @@ impl Summary {
             None => "null".to_string(),
         };
         let faults: Vec<String> = self.faults.iter().map(|f| jstr(f)).collect();
+        let latched: Vec<String> = self.latched_at_stop.iter().map(|f| jstr(f)).collect();
+        let transitions: Vec<String> = self
+            .transitions
+            .iter()
+            .map(|t| {
+                let faults: Vec<String> = t.faults.iter().map(|f| jstr(f)).collect();
+                format!(
+                    "{{\"seq\":{},\"t_s\":{},\"from\":{},\"to\":{},\"cause\":{},\"faults\":[{}]}}",
+                    t.seq,
+                    jnum(t.t_s),
+                    jstr(t.from),
+                    jstr(t.to),
+                    jstr(t.cause),
+                    faults.join(",")
+                )
+            })
+            .collect();
         format!(
-            "{{\"name\":{},\"recorded_s\":{},\"recorded_ticks\":{},\"ticks\":{},\"connect\":{},\"disconnect\":{},\"window_s\":{window},\"harmonics\":{harmonics},\"vo_mean_v\":{},\"base\":{},\"slow\":{},\"stale_samples\":{},\"e2e_errors\":{},\"e2e_wrong_crc\":{},\"samples_lost\":{},\"bus_errors\":{},\"records_dropped\":{},\"faults\":[{}],\"rt\":{}}}",
+            "{{\"name\":{},\"recorded_s\":{},\"recorded_ticks\":{},\"ticks\":{},\"connect\":{},\"disconnect\":{},\"window_s\":{window},\"harmonics\":{harmonics},\"vo_mean_v\":{},\"base\":{},\"slow\":{},\"stale_samples\":{},\"e2e_errors\":{},\"e2e_wrong_crc\":{},\"samples_lost\":{},\"bus_errors\":{},\"error_frames\":{},\"records_dropped\":{},\"faults\":[{}],\"state_at_stop\":{},\"latched_at_stop\":[{}],\"transitions\":[{}],\"rt\":{}}}",
             jstr(&self.name),
             jnum(self.recorded_s),
             self.recorded_ticks,
@@ -445,8 +528,12 @@ impl Summary {
             self.e2e_wrong_crc,
             self.samples_lost,
             self.bus_errors,
+            self.error_frames,
             self.records_dropped,
             faults.join(","),
+            jstr(self.state_at_stop),
+            latched.join(","),
+            transitions.join(","),
             jstr(&self.rt)
         )
     }
@@ -486,6 +573,7 @@ mod tests {
             e2e: E2eCounters::default(),
             decode_errors: 0,
             bus_errors: 0,
+            error_frames: 0,
             records_dropped: 0,
             faults_seen: Faults::NONE,
             latched_at_stop: Faults::NONE,
@@ -515,6 +603,7 @@ mod tests {
                 steps: &steps,
                 rt: "test",
                 voltage_divider: 5,
+                events: &[],
             },
         );
         let c = s.connect.expect("connect measured");
