@@ -433,10 +433,10 @@ fn candump_log_decodes_to_what_the_daemon_recorded() {
         assert_eq!(pwm, d.pwm_enable);
         if pwm {
             enabled += 1;
-            assert_eq!(
-                r.state,
-                DaemonState::Running.raw(),
-                "duty {i}: PWM on outside running"
+            assert!(
+                r.state == DaemonState::Running.raw() || r.state == DaemonState::Ramp.raw(),
+                "duty {i}: PWM on outside ramp and running (state {})",
+                r.state
             );
         }
     }

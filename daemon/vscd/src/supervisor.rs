@@ -34,7 +34,8 @@
 //!   `pll_unlock_s`;
 //! - a fault reported by the stage (`Samples.stage_fault`) in Ramp and Run;
 //! - a frozen measurement in Ramp and Run (sensor fault): v_s bit-identical
-//!   for `stuck_s` (a live grid never is); i_s identical for
+//!   for `stuck_s` away from 0 (a live grid never is; at 0 it is a lost
+//!   grid, for the PLL and the grid window); i_s identical for
 //!   `stuck_current_s` while |i_s,ref| exceeded [`MOVING_CURRENT_A`] in that
 //!   time (a 50 Hz current of 1 A peak stays within one 2 mA step for
 //!   about 8 ticks at its crest; a blind current loop winds up within
@@ -204,6 +205,9 @@ pub struct Limits {
     pub supervisor: SupervisorParams,
     /// Vo_ref setpoint \[V\].
     pub vo_setpoint: f64,
+    /// Nominal grid peak \[V\] (a v_s below 5 % of it is no grid, not a
+    /// frozen sensor).
+    pub v1_nominal: f64,
     /// Sampling period \[s\].
     pub dt: f64,
     /// Consecutive overruns that trip (0 = never).
@@ -353,7 +357,10 @@ impl Supervisor {
             }
             let (w, wi) = (self.stuck_window, self.stuck_current_window);
             let [fv_s, fi_s, fv_o] = &mut self.frozen;
-            let stuck = fv_s.step(o.v_s, true, w)
+            // A v_s near 0 is a lost grid (the PLL and the grid window
+            // judge it), not a sensor frozen at a live value.
+            let grid_live = o.v_s.abs() > 0.05 * self.lim.v1_nominal;
+            let stuck = fv_s.step(o.v_s, grid_live, w)
                 | fi_s.step(o.i_s, o.is_ref.abs() > MOVING_CURRENT_A, wi)
                 | fv_o.step(o.v_o, o.ip_ref.abs() > MOVING_CURRENT_A, w);
             if stuck {
@@ -550,6 +557,7 @@ mod tests {
                 restart_delay_s: 0.5,
             },
             vo_setpoint: 400.0,
+            v1_nominal: PEAK,
             dt: DT,
             overrun_limit: 10,
         }

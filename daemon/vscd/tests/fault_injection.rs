@@ -332,3 +332,56 @@ fn a_stage_bus_off_trips_the_daemon_and_the_stage_watchdog_stops_its_pwm() {
         o.events
     );
 }
+
+#[test]
+fn a_grid_loss_under_load_trips_undervoltage_on_the_first_sample_below() {
+    // v_s = 0 with 960 W on: the bus gives the load its energy, about
+    // 960 W / (1.1 mF x 400 V) = 2.2 kV/s, and reaches the 260.2 V trip in
+    // some 70 ms, before the PLL's 0.1 s unlock ride-through ends.
+    let o = run(inject(true, EmuFault::GridLoss, 300), 1.2);
+    let d = tripped(&o, Faults::UNDERVOLTAGE, 0.1);
+    assert!(d > 0.04, "tripped after {d:.4} s");
+    let first = o
+        .records
+        .iter()
+        .find(|r| r.seq > FAULT_SAMPLE && r.v_o < 260.2)
+        .expect("below the trip");
+    assert_eq!(Some(first.seq), o.trip_sample());
+}
+
+#[test]
+fn a_grid_loss_at_no_load_trips_the_pll_lock() {
+    // v_s = 0 for 300 ms, no load (the bus holds its charge): the PLL
+    // loses lock and pll_unlock_s = 0.1 s later the daemon trips.
+    let mut l =
+        Lockstep::new(settings(None), 1.2).at(FAULT_AT_S, inject(false, EmuFault::GridLoss, 300));
+    l.can_timeout_ns = CAN_TIMEOUT_NS;
+    let o = l.run();
+    let d = tripped(&o, Faults::PLL_UNLOCKED, 0.15);
+    assert!(
+        d >= 0.1,
+        "tripped {d:.4} s after the loss, before pll_unlock_s"
+    );
+}
+
+#[test]
+fn consecutive_deadline_overruns_trip_at_the_limit() {
+    // From 0.6 s every send of the daemon blocks 200 us, four periods:
+    // every tick overruns, and the 100th in a row trips.
+    let mut s = settings(None);
+    s.file.rt.overrun_limit = 100;
+    let mut l = base(1.0);
+    l.settings = s;
+    l.impair_at = vec![(FAULT_SAMPLE, ImpairAction::DaemonStallNs(200_000))];
+    let o = l.run();
+    let seq = o.trip_sample().expect("tripped");
+    assert_eq!(o.trip_faults(), Faults::DEADLINE_OVERRUN, "{:?}", o.events);
+    let after = seq.saturating_sub(FAULT_SAMPLE);
+    // The harness switches the stall within a few samples of 12 000.
+    assert!(
+        (100..=130).contains(&after),
+        "tripped {after} samples after the stall"
+    );
+    assert_eq!(o.enabled_after_trip_time(), 0);
+    assert!(o.outcome.latched_at_stop.contains(Faults::DEADLINE_OVERRUN));
+}

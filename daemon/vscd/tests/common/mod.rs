@@ -158,6 +158,9 @@ pub enum ImpairAction {
     StageCorruptPpm(u32),
     /// Set the stage-side delay \[ns\].
     StageDelayNs(u64),
+    /// Make every send of the daemon block this long \[ns\] (a stalled RT
+    /// thread: each tick then overruns its period).
+    DaemonStallNs(u64),
 }
 
 /// The embedded default (design example 2, improved scheme) on the normal
@@ -258,7 +261,11 @@ impl Lockstep {
             (r, emulator.stats())
         });
 
-        let daemon_bus = Impaired::new(daemon_end, Arc::clone(&daemon_ctl), 0x5EED_0002, 4096);
+        let stall = Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let daemon_bus = Stalling {
+            inner: Impaired::new(daemon_end, Arc::clone(&daemon_ctl), 0x5EED_0002, 4096),
+            stall_ns: Arc::clone(&stall),
+        };
         let live = Arc::new(Live::default());
         let (queues, taps) = Queues::new(1 << 21, 1024, 16);
         let Taps {
@@ -296,6 +303,7 @@ impl Lockstep {
                     ImpairAction::DaemonDropPpm(p) => daemon_ctl.set_drop_ppm(p),
                     ImpairAction::StageCorruptPpm(p) => stage_ctl.set_corrupt_ppm(p),
                     ImpairAction::StageDelayNs(d) => stage_ctl.set_delay_ns(d),
+                    ImpairAction::DaemonStallNs(d) => stall.store(d, Relaxed),
                 }
                 ai += 1;
             }
@@ -336,6 +344,34 @@ impl Lockstep {
             plant_max_is,
             wall: t0.elapsed(),
         }
+    }
+}
+
+/// The daemon's bus end, whose sends can be made to block (busy-wait, so
+/// the stall is at least what was asked on any scheduler).
+struct Stalling<B: Bus> {
+    inner: B,
+    stall_ns: Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl<B: Bus> Bus for Stalling<B> {
+    fn send(&mut self, f: &Frame) -> Result<(), BusError> {
+        let d = self.stall_ns.load(Relaxed);
+        if d > 0 {
+            let t0 = vsc_bus::monotonic_ns();
+            while vsc_bus::monotonic_ns() - t0 < d {
+                std::hint::spin_loop();
+            }
+        }
+        self.inner.send(f)
+    }
+
+    fn recv_until(&mut self, deadline_ns: u64) -> Result<Option<RxFrame>, BusError> {
+        self.inner.recv_until(deadline_ns)
+    }
+
+    fn try_recv(&mut self) -> Result<Option<RxFrame>, BusError> {
+        self.inner.try_recv()
     }
 }
 
