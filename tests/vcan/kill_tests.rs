@@ -11,6 +11,8 @@
 //!   trips the daemon's E2E-rate protection, a bus-off silence trips it
 //!   (the stage's report or the CAN timeout) without overvoltage; PWM stays
 //!   off from the trip on;
+//! - two dropped Samples and 100 ms of 500 us delays: ridden through, the
+//!   two counted lost;
 //! - a bus-off error frame on the interface (as a controller's driver
 //!   delivers it through the daemon's error filter): Fault with bus_off,
 //!   latched; with `supervisor.bus_off_restarts = 1` one automatic restart,
@@ -585,6 +587,54 @@ fn a_bus_off_error_frame_latches_and_the_restart_policy_restarts_once() {
     assert_eq!(vscd.wait(Duration::from_secs(20)), 4, "{}", vscd.stderr());
     let err = vscd.stderr();
     assert_eq!(err.matches("(auto_restart)").count(), 1, "{err}");
+    emu.signal(Signal::SIGTERM);
+    let _ = emu.wait(Duration::from_secs(10));
+}
+
+#[test]
+fn dropped_and_delayed_samples_over_vcan_are_ridden_through() {
+    // Two Samples withheld at 0.6 s (a gap the E2E check accepts, counted
+    // lost) and 500 us of delay on every frame from 0.7 s to 0.8 s: the
+    // daemon keeps running with PWM on, and counts the two lost samples.
+    let base = 0x480;
+    let (dir, cfg) = setup("drop-delay", base, "");
+    let mut w = Watcher::open(base);
+    let mut vscd = start_vscd(&dir, &cfg);
+    let mut emu = start_emu(
+        &dir,
+        base,
+        PWM_TIMEOUT,
+        &[
+            "--inject",
+            "drop_samples:2@0.6",
+            "--inject",
+            "delay_samples:500@0.7",
+            "--inject",
+            "none@0.8",
+        ],
+    );
+    wait_running(&mut w, &[&vscd, &emu]);
+    // Up to 1.0 s of plant time (20 000 Samples), watching for a trip.
+    let mut samples = 0u64;
+    let mut tripped = None;
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while samples < 20_000 {
+        let Some((_, s)) = w.next(deadline) else {
+            panic!("only {samples} Samples within 120 s");
+        };
+        match s {
+            Seen::Samples { .. } => samples += 1,
+            Seen::Daemon(d) if d.state == DaemonState::Fault => tripped = Some(d.faults),
+            _ => {}
+        }
+    }
+    assert_eq!(tripped, None, "{}", vscd.stderr());
+    vscd.signal(Signal::SIGTERM);
+    let rc = vscd.wait(Duration::from_secs(20));
+    let out = std::fs::read_to_string(dir.join("vscd.out")).unwrap_or_default();
+    assert_eq!(rc, 0, "{out}\n{}", vscd.stderr());
+    assert!(out.contains(" 2 lost"), "{out}");
+    assert!(out.contains("at stop running"), "{out}");
     emu.signal(Signal::SIGTERM);
     let _ = emu.wait(Duration::from_secs(10));
 }

@@ -25,17 +25,6 @@ const MS: u64 = 1_000_000;
 /// host, for the runs where the watchdog is not what is tested.
 const SLOW_HOST: u64 = 1_000 * MS;
 
-fn fault(at_sample: u64, fault: EmuFault, fault_param: u16) -> PeerEvent {
-    PeerEvent {
-        at_sample,
-        cmd: EmuCommand {
-            fault,
-            fault_param,
-            ..EmuCommand::default()
-        },
-    }
-}
-
 struct Run {
     log: PeerLog,
     stats: EmuStats,

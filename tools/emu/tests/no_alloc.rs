@@ -14,18 +14,7 @@ use vsc_bus::LoopbackBus;
 use vsc_emu::alloc_count::{CountingAlloc, allocations_on_this_thread};
 use vsc_emu::testing::{PeerConfig, PeerEvent, run_controller_peer};
 use vsc_emu::{EmuClock, Emulator};
-use vsc_proto::{EmuCommand, EmuFault};
-
-fn fault(at_sample: u64, fault: EmuFault, fault_param: u16) -> PeerEvent {
-    PeerEvent {
-        at_sample,
-        cmd: EmuCommand {
-            fault,
-            fault_param,
-            ..EmuCommand::default()
-        },
-    }
-}
+use vsc_proto::EmuFault;
 
 #[global_allocator]
 static GLOBAL: CountingAlloc = CountingAlloc;

@@ -306,32 +306,11 @@ fn ensure_cyclictest(dir: &Path) -> Result<()> {
     if on_path("cyclictest") {
         return Ok(());
     }
-    let log = dir.join("apt.log");
-    let apt = |args: &[&str]| -> Result<bool> {
-        let f = fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&log)
-            .with_context(|| format!("opening {}", log.display()))?;
-        eprintln!("xtask: apt-get {} (log {})", args.join(" "), log.display());
-        Ok(Command::new("apt-get")
-            .args(args)
-            .env("DEBIAN_FRONTEND", "noninteractive")
-            .stdin(Stdio::null())
-            .stdout(f.try_clone()?)
-            .stderr(f)
-            .status()
-            .context("running apt-get (bench-rt needs cyclictest from rt-tests)")?
-            .success())
-    };
-    let install = ["install", "-y", "--no-install-recommends", "rt-tests"];
-    if !apt(&install)? {
-        ensure!(
-            apt(&["update"])? && apt(&install)?,
-            "cannot install rt-tests (cyclictest); run as root or install it; see {}",
-            log.display()
-        );
-    }
+    crate::apt::install(
+        "rt-tests",
+        "bench-rt needs cyclictest from rt-tests",
+        &dir.join("apt.log"),
+    )?;
     ensure!(
         on_path("cyclictest"),
         "rt-tests installed but no cyclictest on PATH"

@@ -22,6 +22,7 @@
 //! Every step prints what it runs; the first failure stops the run with a
 //! non-zero exit.
 
+mod apt;
 mod bench;
 mod units;
 mod vm;

@@ -92,33 +92,11 @@ fn ensure_systemd_analyze(target: &Path) -> Result<()> {
     if present() {
         return Ok(());
     }
-    fs::create_dir_all(target)?;
-    let log = target.join("xtask-apt.log");
-    let apt = |args: &[&str]| -> Result<bool> {
-        let f = fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&log)
-            .with_context(|| format!("opening {}", log.display()))?;
-        eprintln!("xtask: apt-get {} (log {})", args.join(" "), log.display());
-        Ok(Command::new("apt-get")
-            .args(args)
-            .env("DEBIAN_FRONTEND", "noninteractive")
-            .stdin(Stdio::null())
-            .stdout(f.try_clone()?)
-            .stderr(f)
-            .status()
-            .context("running apt-get (the unit check needs systemd-analyze)")?
-            .success())
-    };
-    let install = ["install", "-y", "--no-install-recommends", "systemd"];
-    if !apt(&install)? {
-        ensure!(
-            apt(&["update"])? && apt(&install)?,
-            "cannot install systemd (systemd-analyze); run as root or install it; see {}",
-            log.display()
-        );
-    }
+    crate::apt::install(
+        "systemd",
+        "the unit check needs systemd-analyze",
+        &target.join("xtask-apt.log"),
+    )?;
     ensure!(
         present(),
         "systemd installed but no systemd-analyze on PATH"

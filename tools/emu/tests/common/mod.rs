@@ -10,7 +10,7 @@ use vsc_control::Controller;
 use vsc_emu::testing::PeerEvent;
 use vsc_emu::{EmuClock, EmuConfig};
 use vsc_plant::{Fidelity, PAPER_LOAD_OHM};
-use vsc_proto::{CanBase, EmuCommand};
+use vsc_proto::{CanBase, EmuCommand, EmuFault};
 
 /// `config/<name>` of the workspace.
 pub fn config_path(name: &str) -> PathBuf {
@@ -46,6 +46,18 @@ pub fn load_cmd(connect: bool) -> EmuCommand {
         load_connect: connect,
         load_resistance: if connect { PAPER_LOAD_OHM } else { 0.0 },
         ..EmuCommand::default()
+    }
+}
+
+/// A fault command (no load, nominal grid) acting before sample `at_sample`.
+pub fn fault(at_sample: u64, fault: EmuFault, fault_param: u16) -> PeerEvent {
+    PeerEvent {
+        at_sample,
+        cmd: EmuCommand {
+            fault,
+            fault_param,
+            ..EmuCommand::default()
+        },
     }
 }
 
