@@ -78,7 +78,15 @@ fn stop_with(sig: Signal, tag: &str) {
     let j: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).expect("the --json summary"))
             .expect("valid JSON");
-    assert!(j.is_object(), "{j}");
+    assert_eq!(j["state_at_stop"], "running", "{j}");
+    assert_eq!(j["latched_at_stop"], serde_json::json!([]), "{j}");
+    let path: Vec<&str> = j["transitions"]
+        .as_array()
+        .expect("transitions")
+        .iter()
+        .map(|t| t["to"].as_str().expect("to"))
+        .collect();
+    assert_eq!(path, ["wait_grid", "ramp", "running", "shutdown"], "{j}");
 }
 
 #[test]
