@@ -6,7 +6,9 @@
 //! precomputed rotation, so evaluating `v_s` inside RK4 needs no
 //! transcendental function. Rotations are cached per (substep, omega) and,
 //! for the small angles of a substep, computed by a Taylor polynomial that is
-//! exact to rounding. Rounding drift of the phasors (magnitude and phase) is
+//! exact to rounding; the sampling period's rotations are kept apart
+//! ([`Grid::step_ts`], the averaged model's every step), so that step needs
+//! no cache lookup. Rounding drift of the phasors (magnitude and phase) is
 //! removed by re-deriving them from `theta` every [`RESYNC_SUBSTEPS`] substeps
 //! and after every frequency change, bounding it to ~1e-13.
 
@@ -83,6 +85,12 @@ pub(crate) struct Grid {
     /// The slot [`Grid::prepare`] selected.
     active: usize,
     since_sync: u32,
+    /// The sampling period `ts` [`Grid::step_ts`] serves, and its half and
+    /// whole rotations of the fundamental at `omega` (refreshed when
+    /// `omega` changes), the same values [`Grid::prepare`] computes.
+    ts: f64,
+    ts_half: Cx,
+    ts_full: Cx,
 }
 
 /// Rotations of one substep length at one frequency.
@@ -119,7 +127,8 @@ pub(crate) struct Rotations {
 }
 
 impl Grid {
-    pub(crate) fn new(p: &GridParams) -> Self {
+    /// The grid of `p`, sampled every `ts` \[s\] (see [`Grid::step_ts`]).
+    pub(crate) fn new(p: &GridParams, ts: f64) -> Self {
         let mut order = [0.0; N];
         let mut weight = [0.0; N];
         let mut phase = [0.0; N];
@@ -146,9 +155,21 @@ impl Grid {
             slots: [Slot::EMPTY; 2],
             active: 0,
             since_sync: 0,
+            ts,
+            ts_half: Cx::ONE,
+            ts_full: Cx::ONE,
         };
         g.resync();
+        g.update_ts();
         g
+    }
+
+    /// Recomputes the rotations of [`Grid::step_ts`] for the present
+    /// `omega`, as [`Grid::prepare`] would.
+    fn update_ts(&mut self) {
+        let half = Cx::expj(0.5 * self.omega * self.ts);
+        self.ts_half = half;
+        self.ts_full = half.mul(half);
     }
 
     fn resync(&mut self) {
@@ -178,6 +199,32 @@ impl Grid {
     pub(crate) fn set_f_hz(&mut self, f: f64) {
         self.omega = core::f64::consts::TAU * f;
         self.resync();
+        self.update_ts();
+    }
+
+    /// `v_s` half a sampling period and a whole one ahead, the grid moved
+    /// on by the period: [`Grid::prepare`], [`Grid::v_ahead_cached`] and
+    /// [`Grid::advance_cached`] for `h = ts`, with the same values, without
+    /// the cache lookup; for a pure sinusoid also without the harmonics'
+    /// loop, and the end value is the rotated phasor's (one product).
+    #[inline(always)]
+    pub(crate) fn step_ts(&mut self) -> (f64, f64) {
+        if self.n != 1 {
+            let h = self.ts;
+            self.prepare(h);
+            let r = self.v_ahead_cached();
+            self.advance_cached(h);
+            return r;
+        }
+        // Weight 1 for the fundamental: `amp (z h).re`, `amp (z f).re` as
+        // in `v_ahead_with`.
+        let (z, h) = (self.z[0], self.ts_half);
+        let mid = self.amp * (z.re * h.re - z.im * h.im);
+        let z1 = z.mul(self.ts_full);
+        self.z[0] = z1;
+        let end = self.amp * z1.re;
+        self.advance_theta(self.ts);
+        (mid, end)
     }
 
     /// `v_s` at the present phase.
@@ -332,7 +379,7 @@ mod tests {
                 phase_rad: 0.4,
             })
             .expect("valid");
-        let mut g = Grid::new(&p);
+        let mut g = Grid::new(&p, 50e-6);
         // Alternate two substep lengths to exercise both cache slots.
         for k in 0..(3 * RESYNC_SUBSTEPS) {
             let h = if k % 2 == 0 { 17e-6 } else { 33e-6 };

@@ -35,6 +35,23 @@
 //! `max_substep_s` and at most 0.1 of the shortest time constant of the
 //! circuit (`Ls/Rs`, `sqrt(Ls Co)`, `R_load Co`).
 //!
+//! A substep of one whole sampling period `Ts` with the bridge at a fixed
+//! `q` and a linear load (the averaged model's every step, the switched
+//! model's `m = 0` periods) takes the same RK4 step in closed form: the
+//! system is `x' = J x + u(t)` with `J` constant over the step, so RK4's
+//! step is one affine map, `x1 = P(M) x0 + (Ts/6)(Q0(M) u0 + Q1(M) u1 + u2)`
+//! with `M = Ts J` and RK4's polynomials `P`, `Q0`, `Q1`. Cayley-Hamilton
+//! reduces each to `sigma I + tau M`, whose coefficients are polynomials in
+//! `det M = d0 + bg q^2` with constants fixed per load
+//! (`Plant::affine_ts`): about 40 floating-point operations and a short
+//! dependency chain instead of four stages in series. It is RK4's step
+//! (the stage form agrees to < 1e-14 relative, tested), so its error is
+//! RK4's: order 4, and over one period, against a 1000-substep reference
+//! with the exact sinusoidal grid, below 1e-7 A and 1e-6 V for `|q| <= 1`,
+//! `|i_s| <= 30 A`, `v_o` in 250..410 V, open, 166.67 ohm and 1 ohm loads
+//! (measured 5.4e-8 A, 5.7e-7 V, the 1 ohm load the worst; tested). The
+//! energy integrals, when on, still come from the stages.
+//!
 //! Time is kept as (half carrier periods, offset in the half period), so the
 //! sampling instants stay exact multiples of `Ts` however long the run.
 //! Nothing in [`Plant::step`] allocates, locks or performs I/O.
@@ -152,23 +169,72 @@ pub struct Plant {
     /// Whether the three energy integrals are maintained (see
     /// [`Plant::set_energy_accounting`]).
     energy: bool,
-    /// The constants of [`Plant::rk4_linear`] that depend on neither the
-    /// bridge nor the state, for `h = Ts` and the present linear load.
-    lin_ts: LinTs,
+    /// The constants of the one-period map [`Plant::affine_ts`] for the
+    /// present linear load (see [`AffineTs`]).
+    aff: AffineTs,
+    /// The averaged fast path of [`Plant::step`] may be taken: averaged
+    /// fidelity, no bridge short, no scheduled event pending, a linear load
+    /// and `h_max >= Ts` (kept by [`Plant::update_fast`]).
+    fast: bool,
 }
 
-/// `J` entries `a = Rs/Ls`, `d = g/Co` and their multiples by `Ts/2`, `Ts`,
-/// with `Ts/6`, as [`Plant::rk4_linear`] computes them for `h = Ts` (same
-/// operations, so the same values).
-#[derive(Clone, Copy, Debug)]
-struct LinTs {
-    a: f64,
-    d: f64,
-    ha: f64,
-    hd: f64,
-    fa: f64,
-    fd: f64,
-    h6: f64,
+/// Constants of RK4's one-step map over `h = Ts` for a linear load, in the
+/// closed form of [`Plant::affine_ts`]. With `M = h J`, `J = [[-a, -q/Ls],
+/// [q/Co, -d]]`: `alpha = h a`, `delta = h d`, `beta = h / Ls`,
+/// `gamma = h / Co`; `t = tr M = -(alpha + delta)` does not depend on `q`,
+/// `det M = alpha delta + beta gamma q^2`.
+#[derive(Clone, Copy, Debug, Default)]
+struct AffineTs {
+    alpha: f64,
+    delta: f64,
+    beta: f64,
+    gamma: f64,
+    /// `alpha delta` and `beta gamma`: `det M = d0 + bg q^2`.
+    d0: f64,
+    bg: f64,
+    /// `P(M) = (1 + sm) I + tau M`: `sm = det (s1 + det / 24)`,
+    /// `tau = tc0 + tc1 det`.
+    s1: f64,
+    tc0: f64,
+    tc1: f64,
+    /// `Q0(M) e1`: `tau0 = t0c - det / 4`, `sigma0 = 1 + s0 det`.
+    t0c: f64,
+    s0: f64,
+    /// `Q1(M) e1`: `tau1` (constant), `sigma1 - tau1 alpha = w1c - det / 2`.
+    tau1: f64,
+    w1c: f64,
+    /// `h / (6 Ls)` and `h gamma / (6 Ls)`.
+    kf: f64,
+    kfg: f64,
+}
+
+impl AffineTs {
+    /// The constants for step `h`, line `rs`, `1/Ls`, `1/Co` and load
+    /// conductance `g` (0 when open).
+    fn new(h: f64, rs: f64, inv_ls: f64, inv_co: f64, g: f64) -> AffineTs {
+        let (alpha, delta) = (h * rs * inv_ls, h * g * inv_co);
+        let (beta, gamma) = (h * inv_ls, h * inv_co);
+        let t = -(alpha + delta);
+        let tau1 = 2.0 + 0.5 * t;
+        let kf = h * inv_ls * (1.0 / 6.0);
+        AffineTs {
+            alpha,
+            delta,
+            beta,
+            gamma,
+            d0: alpha * delta,
+            bg: beta * gamma,
+            s1: -(0.5 + t / 6.0 + t * t / 24.0),
+            tc0: 1.0 + t / 2.0 + t * t / 6.0 + t * t * t / 24.0,
+            tc1: -(1.0 / 6.0 + t / 12.0),
+            t0c: 1.0 + t / 2.0 + t * t / 4.0,
+            s0: -(0.5 + t / 4.0),
+            tau1,
+            w1c: 4.0 - tau1 * alpha,
+            kf,
+            kfg: kf * gamma,
+        }
+    }
 }
 
 impl Plant {
@@ -184,8 +250,8 @@ impl Plant {
         p.validate()?;
         load.validate()?;
         require((0.0..=2000.0).contains(&vo0), "vo0", vo0, "[0, 2000] V")?;
-        let grid = Grid::new(&p.grid);
         let ts = p.sampling_period_s();
+        let grid = Grid::new(&p.grid, ts);
         let mut plant = Plant {
             params: *p,
             rs: p.rs_ohm,
@@ -212,15 +278,8 @@ impl Plant {
             next_event: 0,
             shorted: false,
             energy: true,
-            lin_ts: LinTs {
-                a: 0.0,
-                d: 0.0,
-                ha: 0.0,
-                hd: 0.0,
-                fa: 0.0,
-                fd: 0.0,
-                h6: 0.0,
-            },
+            aff: AffineTs::default(),
+            fast: false,
         };
         plant.update_h_max();
         plant.apply_due();
@@ -331,17 +390,11 @@ impl Plant {
         };
         // The test below only passes with no event pending, when
         // `apply_due` would have nothing to do; the general path calls it.
-        if duty.enable
-            && !self.shorted
-            && self.params.fidelity == Fidelity::Averaged
-            && self.tau == 0.0
-            && dt == self.ts
-            && self.next_event >= self.schedule.len()
-            && self.ts * self.inv_h_max * (1.0 - 1e-12) <= 1.0
-        {
+        if duty.enable && self.fast && self.tau == 0.0 && dt == self.ts {
             // The averaged model's whole step is one segment and, with no
-            // event pending and h_max >= Ts, one RK4 substep: exactly what
-            // the loop below does in this case, without its bookkeeping.
+            // event pending and h_max >= Ts, one substep of length Ts:
+            // exactly what the loop below does in this case (the same
+            // `affine_ts`), without its bookkeeping.
             self.substep_q_ts(m);
             self.half_periods += 1;
             return;
@@ -419,6 +472,7 @@ impl Plant {
             }
             self.apply_valid(ev);
             self.next_event += 1;
+            self.update_fast();
         }
     }
 
@@ -437,8 +491,21 @@ impl Plant {
                 self.grid.set_f_hz(f);
                 self.vs = self.grid.v_now();
             }
-            Event::BridgeShort(on) => self.shorted = on,
+            Event::BridgeShort(on) => {
+                self.shorted = on;
+                self.update_fast();
+            }
         }
+    }
+
+    /// Recomputes [`Plant::fast`] (after a change of the load, the short or
+    /// the pending events).
+    fn update_fast(&mut self) {
+        self.fast = !self.shorted
+            && self.params.fidelity == Fidelity::Averaged
+            && self.next_event >= self.schedule.len()
+            && !matches!(self.load_model, LoadModel::ConstantPower { .. })
+            && self.ts * self.inv_h_max * (1.0 - 1e-12) <= 1.0;
     }
 
     fn update_h_max(&mut self) {
@@ -453,17 +520,8 @@ impl Plant {
             LoadModel::Conductance(g) => g,
             LoadModel::Open | LoadModel::ConstantPower { .. } => 0.0,
         };
-        let (h, hh) = (self.ts, 0.5 * self.ts);
-        let (a, d) = (self.rs * self.inv_ls, g * self.inv_co);
-        self.lin_ts = LinTs {
-            a,
-            d,
-            ha: hh * a,
-            hd: hh * d,
-            fa: h * a,
-            fd: h * d,
-            h6: h * (1.0 / 6.0),
-        };
+        self.aff = AffineTs::new(self.ts, self.rs, self.inv_ls, self.inv_co, g);
+        self.update_fast();
     }
 
     /// Integrates one segment of constant bridge configuration.
@@ -485,6 +543,11 @@ impl Plant {
 
     #[inline(always)]
     fn substep_q(&mut self, h: f64, q: f64) {
+        if h == self.ts && !matches!(self.load_model, LoadModel::ConstantPower { .. }) {
+            // The same substep as the averaged fast path takes.
+            self.substep_q_ts(q);
+            return;
+        }
         self.grid.prepare(h);
         let (vs1, vs2) = self.grid.v_ahead_cached();
         self.x = self.rk4(h, q, self.vs, vs1, vs2);
@@ -492,45 +555,66 @@ impl Plant {
         self.vs = vs2;
     }
 
-    /// [`Plant::substep_q`] for `h = Ts` with the constants of
-    /// [`LinTs`] (a linear load; the constant-power one takes the general
-    /// RK4 as before).
+    /// [`Plant::substep_q`] for `h = Ts` and a linear load (open or
+    /// conductance): RK4's step in the closed form of [`Plant::affine_ts`].
     #[inline(always)]
     fn substep_q_ts(&mut self, q: f64) {
         let h = self.ts;
-        self.grid.prepare(h);
-        let (vs1, vs2) = self.grid.v_ahead_cached();
-        self.x = match self.load_model {
-            LoadModel::Open | LoadModel::Conductance(_) => {
-                let l = self.lin_ts;
-                let (b, c) = (q * self.inv_ls, q * self.inv_co);
-                let hh = 0.5 * h;
-                let k = [
-                    l.a,
-                    b,
-                    c,
-                    l.d,
-                    l.ha,
-                    hh * b,
-                    hh * c,
-                    l.hd,
-                    l.fa,
-                    h * b,
-                    h * c,
-                    l.fd,
-                ];
-                let g = match self.load_model {
-                    LoadModel::Conductance(g) => g,
-                    _ => 0.0,
-                };
-                self.rk4_linear_with(h, l.h6, g, k, self.vs, vs1, vs2)
+        let (vs1, vs2) = self.grid.step_ts();
+        let (i, v) = self.affine_ts(q, self.vs, vs1, vs2);
+        self.x = if self.energy {
+            // The energy integrals from RK4's stages; the state from the
+            // closed form either way, so it does not depend on the flag.
+            let g = match self.load_model {
+                LoadModel::Conductance(g) => g,
+                _ => 0.0,
+            };
+            X {
+                i,
+                v,
+                ..self.rk4_linear(h, q, g, self.vs, vs1, vs2)
             }
-            LoadModel::ConstantPower { .. } => {
-                self.without_energy(self.rk4_general(h, q, self.vs, vs1, vs2))
-            }
+        } else {
+            X { i, v, ..self.x }
         };
-        self.grid.advance_cached(h);
         self.vs = vs2;
+    }
+
+    /// Classical RK4's step over `h = Ts` for a linear load, as one affine
+    /// map evaluated in closed form (see the module documentation): the
+    /// state `(i_s, v_o)` after the step from `self.x` with the bridge at
+    /// `q` and the grid at `vs0`, `vs1`, `vs2` at the start, middle and end.
+    ///
+    /// For `x' = J x + u(t)`, `J` constant, `u = [v_s / Ls, 0]`, RK4's step is
+    /// `x1 = P(M) x0 + (h/6) (Q0(M) u0 + Q1(M) u1 + u2)` with `M = h J`,
+    /// `P = I + M + M^2/2 + M^3/6 + M^4/24`, `Q0 = I + M + M^2/2 + M^3/4`,
+    /// `Q1 = 4 I + 2 M + M^2/2`. By Cayley-Hamilton (`M^2 = t M - det I`)
+    /// each is `sigma I + tau M` with `sigma`, `tau` polynomials in `det`
+    /// whose coefficients depend on `t = tr M` only; `t` does not depend on
+    /// the duty, `det = d0 + bg q^2` does. So a step costs `q^2`, two short
+    /// polynomials in `det`, one product `M x0` and the sums ([`AffineTs`]
+    /// holds the constants).
+    #[inline(always)]
+    fn affine_ts(&self, q: f64, vs0: f64, vs1: f64, vs2: f64) -> (f64, f64) {
+        let c = &self.aff;
+        let x = self.x;
+        let det = c.d0 + c.bg * (q * q);
+        // P(M) - I = sm I + tau M.
+        let sm = det * (c.s1 + det * (1.0 / 24.0));
+        let tau = c.tc0 + c.tc1 * det;
+        let (bq, gq) = (c.beta * q, c.gamma * q);
+        let mi = -(c.alpha * x.i) - bq * x.v;
+        let mv = gq * x.i - c.delta * x.v;
+        let tau0 = c.t0c - 0.25 * det;
+        // First components of Q0 e1, Q1 e1; the second ones are tau0 gamma
+        // q and tau1 gamma q.
+        let w0 = (1.0 + c.s0 * det) - tau0 * c.alpha;
+        let w1 = c.w1c - 0.5 * det;
+        let fi = c.kf * ((vs0 * w0 + vs1 * w1) + vs2);
+        let fv = (c.kfg * q) * (tau0 * vs0 + c.tau1 * vs1);
+        let i = x.i + ((sm * x.i + tau * mi) + fi);
+        let v = x.v + ((sm * x.v + tau * mv) + fv);
+        (i, v)
     }
 
     fn substep_diode(&mut self, h: f64) {
@@ -803,5 +887,126 @@ impl Plant {
             el: x.el + h6 * (k1.1 + 2.0 * (k2.1 + k3.1) + k4.1),
             ..x
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const LOCAL_ERROR_BOUND_A: f64 = 1e-7;
+    const LOCAL_ERROR_BOUND_V: f64 = 1e-6;
+
+    /// An averaged Table 1 plant at `v_o = vo`, `i_s = i0`, grid phase
+    /// `phase`, with `load`, energy accounting `energy`.
+    fn plant(i0: f64, vo: f64, phase: f64, load: Load, energy: bool) -> Plant {
+        let mut p = PlantParams::table1();
+        p.fidelity = Fidelity::Averaged;
+        p.grid.phase0_rad = phase;
+        let mut pl = Plant::new(&p, vo, load, Schedule::empty()).expect("valid");
+        pl.x.i = i0;
+        pl.set_energy_accounting(energy);
+        pl
+    }
+
+    /// The cases the tests sweep: duty, start current, bus voltage, grid
+    /// phase, load.
+    fn cases() -> Vec<(f64, f64, f64, f64, Load)> {
+        let mut v = Vec::new();
+        for (k, load) in [
+            Load::Open,
+            Load::Resistor { ohm: 166.67 },
+            Load::Short { ohm: 1.0 },
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            for iq in -4..=4 {
+                for ii in [-30.0, -6.0, 0.0, 7.5, 30.0] {
+                    let q = 0.25 * f64::from(iq);
+                    let phase = 0.7 * f64::from(iq) + 0.3 * k as f64 + 0.01 * ii;
+                    let vo = 250.0 + 20.0 * f64::from(iq + 4);
+                    v.push((q, ii, vo, phase, load));
+                }
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn closed_form_equals_rk4_stages() {
+        // The affine map against the stage form of the same RK4 step.
+        let mut worst: f64 = 0.0;
+        for (q, i0, vo, phase, load) in cases() {
+            let pl = plant(i0, vo, phase, load, true);
+            let mut a = pl.clone();
+            a.substep_q_ts(q);
+            let g = match pl.load_model {
+                LoadModel::Conductance(g) => g,
+                _ => 0.0,
+            };
+            let mut grid = pl.grid.clone();
+            grid.prepare(pl.ts);
+            let (vs1, vs2) = grid.v_ahead_cached();
+            let r = pl.rk4_linear(pl.ts, q, g, pl.vs, vs1, vs2);
+            let di = (a.x.i - r.i).abs() / (1.0 + r.i.abs());
+            let dv = (a.x.v - r.v).abs() / r.v.abs();
+            worst = worst.max(di).max(dv);
+            // Energy integrals are RK4's stages, unchanged.
+            assert_eq!((a.x.eg, a.x.er, a.x.el), (r.eg, r.er, r.el));
+        }
+        assert!(worst < 1e-14, "relative difference {worst:e}");
+    }
+
+    /// One period of `x' = J x + [v_s(t) / Ls, 0]` with the exact sinusoid
+    /// by RK4 with `n` substeps.
+    fn reference(pl: &Plant, q: f64, n: u32) -> (f64, f64) {
+        let p = pl.params;
+        let g = match pl.load_model {
+            LoadModel::Conductance(g) => g,
+            _ => 0.0,
+        };
+        let (w, amp, th0) = (
+            core::f64::consts::TAU * p.grid.f_hz,
+            p.grid.peak_v(),
+            pl.grid.theta(),
+        );
+        let f = |t: f64, i: f64, v: f64| {
+            let vs = amp * (th0 + w * t).cos();
+            (
+                (vs - p.rs_ohm * i - q * v) / p.ls_h,
+                (q * i - g * v) / p.co_f,
+            )
+        };
+        let h = pl.ts / f64::from(n);
+        let (mut i, mut v) = (pl.x.i, pl.x.v);
+        for k in 0..n {
+            let t = f64::from(k) * h;
+            let k1 = f(t, i, v);
+            let k2 = f(t + 0.5 * h, i + 0.5 * h * k1.0, v + 0.5 * h * k1.1);
+            let k3 = f(t + 0.5 * h, i + 0.5 * h * k2.0, v + 0.5 * h * k2.1);
+            let k4 = f(t + h, i + h * k3.0, v + h * k3.1);
+            i += h / 6.0 * (k1.0 + 2.0 * (k2.0 + k3.0) + k4.0);
+            v += h / 6.0 * (k1.1 + 2.0 * (k2.1 + k3.1) + k4.1);
+        }
+        (i, v)
+    }
+
+    #[test]
+    fn one_period_error_is_within_the_bound() {
+        // Against a 1000-substep reference (its own error ~1e-12 of this
+        // one's): the local error of one period stays below the bound the
+        // module documentation states.
+        let (mut wi, mut wv): (f64, f64) = (0.0, 0.0);
+        for (q, i0, vo, phase, load) in cases() {
+            let mut pl = plant(i0, vo, phase, load, false);
+            let want = reference(&pl, q, 1000);
+            pl.step(Duty { m: q, enable: true }, pl.ts);
+            wi = wi.max((pl.x.i - want.0).abs());
+            wv = wv.max((pl.x.v - want.1).abs());
+        }
+        eprintln!("one-period error: i {wi:e} A, v {wv:e} V");
+        assert!(wi < LOCAL_ERROR_BOUND_A, "i error {wi:e} A");
+        assert!(wv < LOCAL_ERROR_BOUND_V, "v error {wv:e} V");
     }
 }
