@@ -66,12 +66,13 @@ fn allocations_during(clock: EmuClock) -> (u64, vsc_emu::EmuStats) {
     (n, stats)
 }
 
-#[test]
-fn lockstep_run_does_not_allocate() {
-    let (n, stats) = allocations_during(EmuClock::Lockstep);
+/// The run took the fault paths (commands, a drop, delays, status, the
+/// watchdog), with `delayed` Samples held back, and allocated nothing.
+fn assert_exercised_without_allocating(clock: EmuClock, delayed: std::ops::RangeInclusive<u64>) {
+    let (n, stats) = allocations_during(clock);
     let ok = stats.commands_applied == 7
         && stats.samples_dropped == 1
-        && (149..=152).contains(&stats.samples_delayed)
+        && delayed.contains(&stats.samples_delayed)
         && stats.status_sent > 0
         && stats.pwm_timeouts >= 1;
     assert!(
@@ -82,18 +83,13 @@ fn lockstep_run_does_not_allocate() {
 }
 
 #[test]
+fn lockstep_run_does_not_allocate() {
+    assert_exercised_without_allocating(EmuClock::Lockstep, 149..=152);
+}
+
+#[test]
 fn realtime_run_does_not_allocate() {
-    let (n, stats) = allocations_during(EmuClock::Realtime);
-    let ok = stats.commands_applied == 7
-        && stats.samples_dropped == 1
-        // Realtime skips overrun periods on a loaded box (seen: 123), so
-        // the count of delayed frames varies; the path ran either way.
-        && stats.samples_delayed >= 100
-        && stats.status_sent > 0
-        && stats.pwm_timeouts >= 1;
-    assert!(
-        ok,
-        "the run exercised commands, status and the watchdog: {stats:?}"
-    );
-    assert_eq!(n, 0, "allocations on the emulator thread during run");
+    // Realtime skips overrun periods on a loaded box (seen: 123), so the
+    // count of delayed frames varies; the path ran either way.
+    assert_exercised_without_allocating(EmuClock::Realtime, 100..=u64::MAX);
 }
