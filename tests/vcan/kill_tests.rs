@@ -242,6 +242,23 @@ impl Watcher {
     }
 }
 
+/// The run directory, the watcher on `base` and both processes: `vscd` on
+/// the test's config (`cfg_extra` appended), then `vsc-emu` with its PWM
+/// watchdog `pwm_timeout` and `emu_args`.
+fn start_pair(
+    test: &str,
+    base: u16,
+    cfg_extra: &str,
+    pwm_timeout: Duration,
+    emu_args: &[&str],
+) -> (PathBuf, Watcher, Proc, Proc) {
+    let (dir, cfg) = setup(test, base, cfg_extra);
+    let w = Watcher::open(base);
+    let vscd = start_vscd(&dir, &cfg);
+    let emu = start_emu(&dir, base, pwm_timeout, emu_args);
+    (dir, w, vscd, emu)
+}
+
 /// Waits until the daemon reports Running and the stage's PWM switches.
 fn wait_running(w: &mut Watcher, procs: &[&Proc]) {
     let running = w.try_until(
@@ -275,10 +292,7 @@ fn wait_running(w: &mut Watcher, procs: &[&Proc]) {
 #[test]
 fn daemon_killed_the_stage_disables_pwm_within_its_watchdog_timeout() {
     let base = 0x300;
-    let (dir, cfg) = setup("daemon", base, "");
-    let mut w = Watcher::open(base);
-    let mut vscd = start_vscd(&dir, &cfg);
-    let mut emu = start_emu(&dir, base, PWM_TIMEOUT, &[]);
+    let (_dir, mut w, mut vscd, mut emu) = start_pair("daemon", base, "", PWM_TIMEOUT, &[]);
     wait_running(&mut w, &[&vscd, &emu]);
 
     vscd.signal(Signal::SIGKILL);
@@ -328,10 +342,7 @@ fn daemon_killed_the_stage_disables_pwm_within_its_watchdog_timeout() {
 #[test]
 fn stage_killed_the_daemon_trips_on_its_can_timeout_and_holds_pwm_off() {
     let base = 0x340;
-    let (dir, cfg) = setup("stage", base, "");
-    let mut w = Watcher::open(base);
-    let mut vscd = start_vscd(&dir, &cfg);
-    let mut emu = start_emu(&dir, base, PWM_TIMEOUT, &[]);
+    let (_dir, mut w, mut vscd, mut emu) = start_pair("stage", base, "", PWM_TIMEOUT, &[]);
     wait_running(&mut w, &[&vscd, &emu]);
 
     emu.signal(Signal::SIGKILL);
@@ -402,13 +413,11 @@ fn injected(
     pwm_ms: u64,
     wait_ms: u64,
 ) -> (Faults, bool, String) {
-    let (dir, cfg) = setup(test, base, cfg_extra);
-    let mut w = Watcher::open(base);
-    let mut vscd = start_vscd(&dir, &cfg);
     let wait = wait_ms.to_string();
-    let mut emu = start_emu(
-        &dir,
+    let (_dir, mut w, mut vscd, mut emu) = start_pair(
+        test,
         base,
+        cfg_extra,
         Duration::from_millis(pwm_ms),
         &["--inject", inject, "--answer-wait-ms", &wait],
     );
@@ -516,10 +525,7 @@ fn send_error_frame(bits: u32) {
 fn a_bus_off_error_frame_latches_and_the_restart_policy_restarts_once() {
     // Latched (default policy): Fault with bus_off, exit 4.
     let base = 0x400;
-    let (dir, cfg) = setup("busoff-latch", base, "");
-    let mut w = Watcher::open(base);
-    let mut vscd = start_vscd(&dir, &cfg);
-    let mut emu = start_emu(&dir, base, PWM_TIMEOUT, &[]);
+    let (_dir, mut w, mut vscd, mut emu) = start_pair("busoff-latch", base, "", PWM_TIMEOUT, &[]);
     wait_running(&mut w, &[&vscd, &emu]);
     send_bus_off();
     let t0 = Instant::now();
@@ -552,14 +558,13 @@ fn a_bus_off_error_frame_latches_and_the_restart_policy_restarts_once() {
     // bus_off_restarts = 1 after 0.05 s of healthy ticks: back to Running,
     // and a second bus-off stays latched.
     let base = 0x440;
-    let (dir, cfg) = setup(
+    let (_dir, mut w, mut vscd, mut emu) = start_pair(
         "busoff-restart",
         base,
         "\n[supervisor]\nbus_off_restarts = 1\nrestart_delay_s = 0.05\n",
+        PWM_TIMEOUT,
+        &[],
     );
-    let mut w = Watcher::open(base);
-    let mut vscd = start_vscd(&dir, &cfg);
-    let mut emu = start_emu(&dir, base, PWM_TIMEOUT, &[]);
     wait_running(&mut w, &[&vscd, &emu]);
     send_bus_off();
     w.until(Duration::from_secs(2), "DaemonStatus fault (bus_off)", |s| {
@@ -597,12 +602,10 @@ fn dropped_and_delayed_samples_over_vcan_are_ridden_through() {
     // lost) and 500 us of delay on every frame from 0.7 s to 0.8 s: the
     // daemon keeps running with PWM on, and counts the two lost samples.
     let base = 0x480;
-    let (dir, cfg) = setup("drop-delay", base, "");
-    let mut w = Watcher::open(base);
-    let mut vscd = start_vscd(&dir, &cfg);
-    let mut emu = start_emu(
-        &dir,
+    let (dir, mut w, mut vscd, mut emu) = start_pair(
+        "drop-delay",
         base,
+        "",
         PWM_TIMEOUT,
         &[
             "--inject",
