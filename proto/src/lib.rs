@@ -97,6 +97,7 @@ pub mod e2e;
 pub mod frame;
 pub mod layout;
 pub mod msg;
+pub mod telemetry;
 
 pub use busload::{
     Bitrate, BusLoad, BusLoadError, DEFAULT_MAX_BUS_LOAD, MsgRate, Stuffing, bus_load,

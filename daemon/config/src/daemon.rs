@@ -13,6 +13,9 @@
 use std::path::Path;
 
 use crate::raw::{RawBus, RawDaemon, RawFile, RawProtect, RawRt, RawSupervisor};
+use crate::telemetry::{
+    RecordParams, RemoteParams, TelemetryParams, record_params, remote_params, telemetry_params,
+};
 use crate::validate::{ConfigError, Rig, validate_rig};
 
 /// Highest CAN id base that leaves room for the highest message offset
@@ -158,6 +161,12 @@ pub struct DaemonFile {
     pub supervisor: SupervisorParams,
     /// `[protect]`.
     pub protect: ProtectParams,
+    /// `[telemetry]`.
+    pub telemetry: TelemetryParams,
+    /// `[remote]`.
+    pub remote: RemoteParams,
+    /// `[record]`.
+    pub record: RecordParams,
 }
 
 fn out_of_range(key: &str, value: impl ToString, range: impl Into<String>) -> ConfigError {
@@ -213,6 +222,14 @@ pub fn validate_daemon(raw: &RawFile, default_name: &str) -> Result<DaemonFile, 
             format!("> protect.vo_min_v = {}", protect.vo_min_v),
         ));
     }
+    let telemetry = telemetry_params(&raw.telemetry.clone().unwrap_or_default())?;
+    let remote = remote_params(
+        &raw.remote.clone().unwrap_or_default(),
+        v1_peak,
+        vo_ref,
+        protect.vo_max_v,
+    )?;
+    let record = record_params(&raw.record.clone().unwrap_or_default())?;
     Ok(DaemonFile {
         name: raw.name.clone().unwrap_or_else(|| default_name.to_string()),
         rig,
@@ -221,6 +238,9 @@ pub fn validate_daemon(raw: &RawFile, default_name: &str) -> Result<DaemonFile, 
         bus,
         supervisor,
         protect,
+        telemetry,
+        remote,
+        record,
     })
 }
 
@@ -359,11 +379,19 @@ fn protect_params(
 }
 
 fn daemon_params(d: &RawDaemon, v1_peak: f64) -> Result<DaemonParams, ConfigError> {
-    if d.rig_id.is_empty() || d.rig_id.len() > 64 || d.rig_id.chars().any(char::is_control) {
+    // The rig id is a zenoh key chunk (vsc/<rig-id>/...) and part of MCAP
+    // file names: no '/', '*', '$', '?', '#' or spaces.
+    if d.rig_id.is_empty()
+        || d.rig_id.len() > 64
+        || !d
+            .rig_id
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
+    {
         return Err(out_of_range(
             "daemon.rig_id",
             format!("{:?}", d.rig_id),
-            "1 ..= 64 printable characters",
+            "1 ..= 64 characters of A-Z a-z 0-9 - _ .",
         ));
     }
     let duration = within("daemon.duration_s", d.duration_s, 0.0, 1e7)?;

@@ -8,7 +8,9 @@
 //!    the typed parameters of the controller ([`vsc_control::ControllerParams`]),
 //!    the plant ([`vsc_plant::PlantParams`]) and the simulation scenario.
 //!
-//! [`daemon`] validates the daemon's own tables (`[daemon]`, `[rt]`, `[bus]`).
+//! [`daemon`] validates the daemon's own tables (`[daemon]`, `[rt]`, `[bus]`,
+//! `[supervisor]`, `[protect]`), [`telemetry`] its non-RT ones
+//! (`[telemetry]`, `[remote]`, `[record]`).
 //!
 //! Every error names the key, the value and the accepted range
 //! ([`ConfigError`]). Every key is documented in `config/README.md` and in the
@@ -16,6 +18,7 @@
 
 pub mod daemon;
 pub mod raw;
+pub mod telemetry;
 pub mod validate;
 
 pub use validate::{

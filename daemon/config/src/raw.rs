@@ -39,6 +39,85 @@ pub struct RawFile {
     /// `[protect]` (daemon only).
     #[serde(default)]
     pub protect: Option<RawProtect>,
+    /// `[telemetry]` (daemon only): zenoh publishing.
+    #[serde(default)]
+    pub telemetry: Option<RawTelemetry>,
+    /// `[remote]` (daemon only): what remote `params` set commands may do.
+    #[serde(default)]
+    pub remote: Option<RawRemote>,
+    /// `[record]` (daemon only): MCAP recording.
+    #[serde(default)]
+    pub record: Option<RawRecord>,
+}
+
+/// `[telemetry]`: the daemon's zenoh session and what it publishes.
+/// Absent keys take the loopback defaults (see `config/README.md`).
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawTelemetry {
+    /// Publish at all (default true).
+    pub enabled: Option<bool>,
+    /// A failure to open the zenoh session stops the daemon (default false:
+    /// the daemon runs on without telemetry and says so).
+    pub required: Option<bool>,
+    /// zenoh mode: "peer" (default), "client" or "router".
+    pub mode: Option<String>,
+    /// Endpoints to listen on (default \["tcp/127.0.0.1:7447"\]).
+    pub listen: Option<Vec<String>>,
+    /// Endpoints to connect to (default none).
+    pub connect: Option<Vec<String>>,
+    /// A zenoh JSON5 configuration file loaded first (access control, TLS).
+    pub zenoh_config: Option<String>,
+    /// Endpoints other than loopback are accepted (default false).
+    pub allow_non_loopback: Option<bool>,
+    /// Samples per `telemetry/samples` message (default 100).
+    pub batch_samples: Option<u32>,
+    /// Rate of `telemetry/state` \[Hz\] (default 10).
+    pub state_hz: Option<f64>,
+    /// Rate of `deadline` \[Hz\] (default 2).
+    pub deadline_hz: Option<f64>,
+}
+
+/// `[remote]`: bounds of the remote `params` set commands.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawRemote {
+    /// Remote set commands are accepted (default false: get only).
+    pub allow_set: Option<bool>,
+    /// Lowest settable Vo_ref \[V\] (default 0.9 x control.vo_ref_v).
+    pub vo_ref_min_v: Option<f64>,
+    /// Highest settable Vo_ref \[V\] (default 1.1 x control.vo_ref_v).
+    pub vo_ref_max_v: Option<f64>,
+    /// Largest settable |Q_ref| \[var\] (default 2000).
+    pub q_ref_max_var: Option<f64>,
+    /// Lowest settable %I3 target (default 0.5).
+    pub target_i3_min_percent: Option<f64>,
+    /// Highest settable %I3 target (default 5).
+    pub target_i3_max_percent: Option<f64>,
+    /// Lowest settable phase margin \[deg\] (default 30).
+    pub phase_margin_min_deg: Option<f64>,
+    /// Highest settable phase margin \[deg\] (default 75).
+    pub phase_margin_max_deg: Option<f64>,
+    /// The scheme may be switched remotely (default true).
+    pub allow_scheme_change: Option<bool>,
+}
+
+/// `[record]`: MCAP recording of a run.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawRecord {
+    /// Record (default false; `vscd --record DIR` turns it on).
+    pub enabled: Option<bool>,
+    /// Output folder (default "runs").
+    pub dir: Option<String>,
+    /// Start a new file at this size \[MB\] (default 256).
+    pub max_file_mb: Option<f64>,
+    /// Start a new file at this age \[s\] (default 600).
+    pub max_file_s: Option<f64>,
+    /// Chunk compression: "zstd" (default), "lz4" or "none".
+    pub compression: Option<String>,
+    /// Longest time between flushes \[s\] (default 1).
+    pub flush_s: Option<f64>,
 }
 
 /// `[daemon]`: identity, run length and the `--emulate` sequence of `vscd`.

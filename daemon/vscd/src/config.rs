@@ -63,6 +63,8 @@ pub struct Settings {
     pub bitrate: Bitrate,
     /// Planned load of the loop's traffic (0 on a virtual bus).
     pub bus_load: BusLoad,
+    /// The configuration text as read (recorded with the run).
+    pub text: String,
 }
 
 impl Settings {
@@ -107,6 +109,7 @@ pub fn from_str(text: &str, default_name: &str) -> Result<Settings, SettingsErro
         base,
         bitrate,
         bus_load,
+        text: text.to_string(),
     })
 }
 

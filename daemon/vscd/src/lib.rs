@@ -14,7 +14,10 @@
 //!   Ramp -> Run -> Fault, latched) the loop steps every tick;
 //! - [`r#loop`]: the RT loop itself (decode + E2E -> controller ->
 //!   supervisor -> encode -> send), timer or sample paced;
-//! - [`session`]: the threads around the loop (recorder, status line, stop);
+//! - [`session`]: the threads around the loop (status line, stop, signals);
+//! - [`hub`]: the non-RT drain of the loop's rings on a tokio runtime:
+//!   summary store, zenoh telemetry, MCAP recording;
+//! - [`params`]: the remote parameters' pure core (get, checked set);
 //! - [`emulate`]: `--emulate`: the emulated stage and the paper's sequence
 //!   in the same process;
 //! - [`rig`]: `--interface`: a SocketCAN interface;
@@ -25,8 +28,10 @@
 pub mod config;
 pub mod deadline;
 pub mod emulate;
+pub mod hub;
 pub mod r#loop;
 pub mod notify;
+pub mod params;
 pub mod record_csv;
 pub mod rig;
 pub mod rt;

@@ -48,6 +48,7 @@ use vsc_proto::{
 use crate::deadline::{DeadlineMonitor, Group, Pacer, TickTimes};
 use crate::rt::Clock;
 use crate::supervisor::{Command, Limits, Observation, Supervisor, Transition};
+use vsc_proto::telemetry::{DeadlineRecord, TickRecord};
 
 /// A supervisor transition with the loop's time and sample number.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -66,6 +67,8 @@ pub struct Queues {
     pub records: HeapProd<Record>,
     /// Supervisor transitions out.
     pub events: HeapProd<Event>,
+    /// Deadline statistics out (every `deadline_period_ns`).
+    pub deadline: HeapProd<DeadlineRecord>,
     /// Commands in.
     pub commands: HeapCons<Command>,
 }
@@ -76,53 +79,45 @@ pub struct Taps {
     pub records: HeapCons<Record>,
     /// Supervisor transitions.
     pub events: HeapCons<Event>,
+    /// Deadline statistics.
+    pub deadline: HeapCons<DeadlineRecord>,
     /// Commands to the loop.
     pub commands: HeapProd<Command>,
 }
 
+/// Capacity of the deadline-statistics ring (at most 10 Hz; never expected full).
+pub const DEADLINE_CAPACITY: usize = 64;
+
 impl Queues {
-    /// Allocates the three rings (capacities in items).
+    /// Allocates the rings (capacities in items; the deadline ring has
+    /// [`DEADLINE_CAPACITY`]).
     pub fn new(records: usize, events: usize, commands: usize) -> (Queues, Taps) {
         use ringbuf::HeapRb;
         use ringbuf::traits::Split;
         let (rp, rc) = HeapRb::<Record>::new(records).split();
         let (ep, ec) = HeapRb::<Event>::new(events).split();
+        let (dp, dc) = HeapRb::<DeadlineRecord>::new(DEADLINE_CAPACITY).split();
         let (cp, cc) = HeapRb::<Command>::new(commands).split();
         (
             Queues {
                 records: rp,
                 events: ep,
+                deadline: dp,
                 commands: cc,
             },
             Taps {
                 records: rc,
                 events: ec,
+                deadline: dc,
                 commands: cp,
             },
         )
     }
 }
 
-/// One tick's record for the summary (fixed size, `Copy`).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Record {
-    /// Sample sequence number (from the alive counter deltas; 0 = first sample).
-    pub seq: u64,
-    /// Receive time of the sample \[ns\].
-    pub t_rx_ns: u64,
-    /// Grid voltage \[V\].
-    pub v_s: f64,
-    /// Line current \[A\].
-    pub i_s: f64,
-    /// Bus voltage \[V\].
-    pub v_o: f64,
-    /// i_p,ref \[A\].
-    pub ip_ref: f64,
-    /// Modulation index sent.
-    pub m: f64,
-    /// Daemon state (wire value of [`DaemonState`]).
-    pub state: u8,
-}
+/// One tick's record (fixed size, `Copy`): the samples and the controller's
+/// internals, for the summary, telemetry and the recorder.
+pub type Record = TickRecord;
 
 /// Live figures for the status line: written by the RT thread with relaxed
 /// stores, read by anyone.
@@ -196,6 +191,9 @@ pub struct LoopConfig {
     pub limits: Limits,
     /// PWM-off hold after a trip and on stop \[ns\].
     pub safe_hold_ns: u64,
+    /// Period of the deadline statistics pushed to the deadline ring \[ns\];
+    /// 0 = none.
+    pub deadline_period_ns: u64,
 }
 
 /// Why the loop ended abnormally.
@@ -233,6 +231,10 @@ pub struct LoopOutcome {
     pub events_dropped: u64,
     /// PWM-off Duty frames sent by the safe-state hold (outside ticks).
     pub hold_frames: u64,
+    /// Deadline statistics lost because the ring was full.
+    pub deadline_dropped: u64,
+    /// Parameter updates applied (`Command::Apply`).
+    pub updates_applied: u64,
     /// The bus error that ended the loop, if one did.
     pub error: Option<LoopError>,
 }
@@ -259,6 +261,10 @@ pub struct RtLoop<B: Bus> {
     sup: Supervisor,
     faults_seen: Faults,
     events_dropped: u64,
+    deadline: HeapProd<DeadlineRecord>,
+    next_deadline_ns: u64,
+    deadline_dropped: u64,
+    updates_applied: u64,
     hold_until_ns: u64,
     next_hold_ns: u64,
     hold_frames: u64,
@@ -306,6 +312,10 @@ impl<B: Bus> RtLoop<B> {
             e2e: E2eReceiver::new(MsgKind::Samples, e2e_cfg, now),
             rec: queues.records,
             events: queues.events,
+            deadline: queues.deadline,
+            next_deadline_ns: now.saturating_add(cfg.deadline_period_ns),
+            deadline_dropped: 0,
+            updates_applied: 0,
             commands: queues.commands,
             live,
             sup: Supervisor::new(cfg.limits),
@@ -355,6 +365,8 @@ impl<B: Bus> RtLoop<B> {
             state_at_stop,
             events_dropped: self.events_dropped,
             hold_frames: self.hold_frames,
+            deadline_dropped: self.deadline_dropped,
+            updates_applied: self.updates_applied,
             monitor: self.monitor,
             ticks: self.ticks,
             e2e: *self.e2e.counters(),
@@ -549,6 +561,16 @@ impl<B: Bus> RtLoop<B> {
         if self.ticks.is_multiple_of(divider) {
             // A voltage-loop tick boundary: commands act here.
             while let Some(c) = self.commands.try_pop() {
+                if let Command::Apply(u) = c {
+                    // The whole set at once, before this tick's DC-bus loop
+                    // (the controller takes pending values at its
+                    // voltage-loop tick, which this is).
+                    self.ctl.set_q_ref(u.q_ref_var);
+                    if let Some(d) = u.design {
+                        self.ctl.set_dc_bus_design(&d);
+                    }
+                    self.updates_applied += 1;
+                }
                 if let Some(t) = self.sup.command(c) {
                     self.on_transition(t);
                 }
@@ -604,13 +626,21 @@ impl<B: Bus> RtLoop<B> {
                 .rec
                 .try_push(Record {
                     seq: self.seq,
-                    t_rx_ns: rx.t_rx_ns,
+                    t_ns: rx.t_rx_ns,
                     v_s: s.v_s,
                     i_s: s.i_s,
                     v_o: s.v_o,
                     ip_ref: st.ip_ref,
+                    iq_ref: st.iq_ref,
+                    theta: st.theta,
+                    omega: st.omega,
+                    v1: st.v1,
                     m: duty.modulation,
+                    vo_ref: st.vo_ref,
+                    q_ref: st.q_ref,
+                    faults: self.sup.latched().bits(),
                     state: self.sup.state().raw(),
+                    pwm: duty.pwm_enable,
                 })
                 .is_err()
         {
@@ -721,6 +751,40 @@ impl<B: Bus> RtLoop<B> {
             self.send_pwm_off();
             self.hold_frames += 1;
             self.next_hold_ns = now.saturating_add(self.cfg.period_ns);
+        }
+        if self.cfg.deadline_period_ns > 0 && now >= self.next_deadline_ns {
+            self.next_deadline_ns = now.saturating_add(self.cfg.deadline_period_ns);
+            self.push_deadline(now);
+        }
+    }
+
+    /// The deadline statistics so far into their ring (a walk over the
+    /// fixed histograms; no allocation).
+    fn push_deadline(&mut self, now: u64) {
+        let g = self.monitor.group(Group::Base);
+        let pct = |s: &crate::deadline::Stat, p: f64| match s.percentile_us(p) {
+            Some(Ok(us)) => us * 1000,
+            Some(Err(_)) | None => s.max_ns,
+        };
+        let d = DeadlineRecord {
+            t_ns: now,
+            ticks: self.ticks,
+            wake_p50_ns: pct(&g.wake, 0.5),
+            wake_p99_ns: pct(&g.wake, 0.99),
+            wake_max_ns: g.wake.max_ns,
+            exec_p50_ns: pct(&g.exec, 0.5),
+            exec_p99_ns: pct(&g.exec, 0.99),
+            exec_max_ns: g.exec.max_ns,
+            response_p99_ns: pct(&g.response, 0.99),
+            response_max_ns: g.response.max_ns,
+            overruns: g.overruns,
+            missed_periods: g.missed_periods,
+            stale_samples: self.monitor.stale_samples,
+            records_dropped: self.records_dropped,
+            events_dropped: self.events_dropped,
+        };
+        if self.deadline.try_push(d).is_err() {
+            self.deadline_dropped += 1;
         }
     }
 

@@ -9,7 +9,10 @@
 //!   configuration's `[daemon]` load sequence by its own sample count
 //!   (`vsc-emu --sequence`), so the summary measures the steps at those
 //!   samples (the daemon must have seen the stage's first sample);
-//! - `--json FILE` also writes the summary as JSON.
+//! - `--json FILE` also writes the summary as JSON;
+//! - telemetry on zenoh per `[telemetry]` (default: peer on
+//!   tcp/127.0.0.1:7447), `--no-telemetry` turns it off;
+//! - `--mcap DIR` records the run as MCAP files in DIR (`[record]`).
 //!
 //! Exit codes: 0 ok, 1 other, 2 configuration error, 3 bus error, 4 stopped
 //! (SIGINT/SIGTERM or end of run) while a fault was latched.
@@ -60,6 +63,12 @@ struct Cli {
     /// No live status line.
     #[arg(long, short)]
     quiet: bool,
+    /// Record the run as MCAP files in DIR (turns [record] on, overrides record.dir).
+    #[arg(long, value_name = "DIR")]
+    mcap: Option<PathBuf>,
+    /// Do not publish telemetry on zenoh (overrides telemetry.enabled).
+    #[arg(long)]
+    no_telemetry: bool,
 }
 
 /// The load steps of the `[daemon]` sequence on the stage's sample axis, as
@@ -111,6 +120,36 @@ fn write_record(path: Option<&std::path::Path>, records: &[vscd::r#loop::Record]
     }
 }
 
+/// The telemetry and recording lines of the summary.
+fn hub_lines(r: &session::RunReport) -> String {
+    let mut s = String::new();
+    match (&r.telemetry, &r.telemetry_error) {
+        (Some(t), _) => s.push_str(&format!(
+            "  telemetry: {} sample batches ({} samples), {} state, {} deadline, {} events, {} params queries, {} errors, {} dropped at the queue\n",
+            t.sample_batches, t.sample_records, t.states, t.deadlines, t.events, t.queries, t.errors, r.telemetry_dropped
+        )),
+        (None, Some(e)) => s.push_str(&format!("  telemetry: {e}\n")),
+        (None, None) => {}
+    }
+    match &r.recording {
+        Some(Ok(rec)) => s.push_str(&format!(
+            "  recording: {} file(s), {} messages ({} samples), {} dropped: {}\n",
+            rec.files.len(),
+            rec.messages.total(),
+            rec.messages.samples,
+            rec.dropped_items,
+            rec.files
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        )),
+        Some(Err(e)) => s.push_str(&format!("  recording FAILED: {e}\n")),
+        None => {}
+    }
+    s
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     if let Some(path) = &cli.check_config {
@@ -149,6 +188,13 @@ fn main() -> ExitCode {
         }
         settings.file.rt.priority = (p > 0).then_some(p);
     }
+    if cli.no_telemetry {
+        settings.file.telemetry.enabled = false;
+    }
+    if let Some(dir) = &cli.mcap {
+        settings.file.record.enabled = true;
+        settings.file.record.dir = dir.clone();
+    }
     let signals = match session::Signals::install() {
         Ok(s) => s,
         Err(e) => {
@@ -165,7 +211,8 @@ fn main() -> ExitCode {
         emulate::run(&settings, opts, signals).map(|r| {
             write_record(cli.record.as_deref(), &r.run.records);
             write_json(cli.json.as_deref(), r.run.summary.as_ref());
-            let mut s = r.run.summary.map(|s| s.to_string()).unwrap_or_default();
+            let mut s = r.run.summary.as_ref().map(|s| s.to_string()).unwrap_or_default();
+            s.push_str(&hub_lines(&r.run));
             if r.run.interrupted {
                 s.push_str("  stopped early by SIGINT/SIGTERM\n");
             }
@@ -195,7 +242,12 @@ fn main() -> ExitCode {
             }
             write_record(cli.record.as_deref(), &r.records);
             write_json(cli.json.as_deref(), r.summary.as_ref());
-            let mut s = r.summary.map(|s| s.to_string()).unwrap_or_default();
+            let mut s = r
+                .summary
+                .as_ref()
+                .map(|s| s.to_string())
+                .unwrap_or_default();
+            s.push_str(&hub_lines(&r));
             if r.interrupted {
                 s.push_str("  stopped by SIGINT/SIGTERM\n");
             }

@@ -36,7 +36,7 @@ pub fn to_csv(records: &[Record]) -> String {
         let _ = writeln!(
             text,
             "{},{},{},{},{},{},{},{}",
-            r.seq, r.t_rx_ns, r.v_s, r.i_s, r.v_o, r.ip_ref, r.m, r.state
+            r.seq, r.t_ns, r.v_s, r.i_s, r.v_o, r.ip_ref, r.m, r.state
         );
     }
     text
@@ -49,13 +49,14 @@ fn row(line: &str) -> Option<Record> {
     }
     Some(Record {
         seq: f[0].parse().ok()?,
-        t_rx_ns: f[1].parse().ok()?,
+        t_ns: f[1].parse().ok()?,
         v_s: f[2].parse().ok()?,
         i_s: f[3].parse().ok()?,
         v_o: f[4].parse().ok()?,
         ip_ref: f[5].parse().ok()?,
         m: f[6].parse().ok()?,
         state: f[7].parse().ok()?,
+        ..Record::default()
     })
 }
 
@@ -85,13 +86,14 @@ mod tests {
     fn written_records_parse_back_bit_for_bit() {
         let r = Record {
             seq: 7,
-            t_rx_ns: 123,
+            t_ns: 123,
             v_s: 0.1 + 0.2,
             i_s: -1.5,
             v_o: 400.0,
             ip_ref: 0.25,
             m: -0.999969482421875,
             state: 3,
+            ..Record::default()
         };
         let back = parse(&to_csv(&[r, r])).expect("valid");
         assert_eq!(back, vec![r, r]);
@@ -105,7 +107,7 @@ mod tests {
         let rows = parse(&text).expect("valid");
         assert_eq!(rows.len(), 1);
         assert_eq!(rows[0].v_s.to_bits(), v.to_bits());
-        assert_eq!((rows[0].seq, rows[0].t_rx_ns, rows[0].state), (7, 123, 3));
+        assert_eq!((rows[0].seq, rows[0].t_ns, rows[0].state), (7, 123, 3));
         assert_eq!(rows[0].m, -0.999969482421875);
     }
 

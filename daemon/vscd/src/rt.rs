@@ -249,6 +249,30 @@ impl Clock {
     }
 }
 
+/// Keeps the calling (non-RT) thread off `cpu`, the RT thread's core: its
+/// affinity becomes the allowed set minus `cpu`. Nothing changes when `cpu`
+/// is the only allowed CPU (a 1-core machine) or out of range. Returns
+/// whether the mask was changed.
+pub fn avoid_cpu(cpu: usize) -> bool {
+    if cpu >= libc::CPU_SETSIZE as usize {
+        return false;
+    }
+    // SAFETY: cpu_set_t is plain data (all-zero = empty); pid 0 is the
+    // calling thread; the size is the set's own; CPU_ISSET/CPU_CLR/CPU_COUNT
+    // get an index below CPU_SETSIZE (checked above).
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return false;
+        }
+        if !libc::CPU_ISSET(cpu, &set) || libc::CPU_COUNT(&set) < 2 {
+            return false;
+        }
+        libc::CPU_CLR(cpu, &mut set);
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -2,25 +2,26 @@
 //!
 //! - the RT thread ("vscd-rt"): [`crate::rt::setup`], then the
 //!   [`RtLoop`] until the stop flag;
-//! - the recorder thread: drains the loop's record ring into memory (a
-//!   rolling window of [`MAX_RECORDS`]);
+//! - the hub ([`crate::hub`]): drains the loop's rings on a tokio runtime
+//!   into the summary store (a rolling window of [`MAX_RECORDS`]), zenoh
+//!   telemetry and the MCAP recorder, and answers the `params` queryable;
 //! - the calling thread: reports the RT set-up once, prints the live status
 //!   line from the loop's atomics, turns SIGINT/SIGTERM (the `term` flag)
 //!   or the run length into the stop flag, joins, and builds the summary.
 //!
 //! Nothing here runs on the RT thread after the loop has started.
 
-use std::collections::VecDeque;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use ringbuf::traits::{Consumer, Producer};
+use ringbuf::traits::Producer;
 use vsc_bus::{Bus, BusError};
 use vsc_control::Controller;
 use vsc_control::controller::ControlError;
 
 use crate::config::Settings;
+use crate::hub::{Hub, HubConfig, HubError, HubRings, ParamsService};
 use crate::r#loop::{Event, Live, LoopConfig, LoopOutcome, Queues, Record, RtLoop, Taps};
 use crate::rt::{Clock, RtReport};
 use crate::summary::{RunFacts, StepEvent, Summary, summarize};
@@ -52,6 +53,9 @@ pub enum SessionError {
     /// A thread could not be started or panicked.
     #[error("thread: {0}")]
     Thread(String),
+    /// Telemetry (when required) or recording could not start.
+    #[error(transparent)]
+    Hub(#[from] HubError),
 }
 
 /// Options of a run.
@@ -80,6 +84,14 @@ pub struct RunReport {
     pub interrupted: bool,
     /// The report (after [`RunReport::finish`]).
     pub summary: Option<Summary>,
+    /// Telemetry counters (None: off or failed to start).
+    pub telemetry: Option<vsc_telemetry::PublisherStats>,
+    /// Why telemetry is off although configured.
+    pub telemetry_error: Option<String>,
+    /// Telemetry messages the hub dropped (publisher queue full).
+    pub telemetry_dropped: u64,
+    /// The MCAP recording (None: off), or why it failed to finish.
+    pub recording: Option<Result<vsc_recorder::RecordSummary, String>>,
 }
 
 impl RunReport {
@@ -126,6 +138,11 @@ pub fn loop_config(settings: &Settings, timeout_ns: Option<u64>) -> LoopConfig {
             overrun_limit: f.rt.overrun_limit,
         },
         safe_hold_ns: (f.supervisor.safe_hold_s * 1e9).round() as u64,
+        deadline_period_ns: if f.telemetry.enabled {
+            (1e9 / f.telemetry.deadline_hz).round() as u64
+        } else {
+            0
+        },
     }
 }
 
@@ -168,12 +185,30 @@ pub fn run<B: Bus + 'static>(
     let cfg = loop_config(settings, opts.timeout_ns);
     let (queues, taps) = Queues::new(RING_CAPACITY, EVENT_CAPACITY, COMMAND_CAPACITY);
     let Taps {
-        records: mut cons,
-        events: mut ev_cons,
-        commands: mut cmd_prod,
+        records,
+        events,
+        deadline,
+        commands,
     } = taps;
+    let commands: crate::hub::CommandTx = Arc::new(Mutex::new(commands));
     let live = Arc::new(Live::default());
     let rt_params = f.rt;
+    let params = Arc::new(ParamsService::new(
+        crate::params::ParamsCore::new(f),
+        Arc::clone(&commands),
+    ));
+    let (hub, warning) = Hub::start(
+        hub_config(settings),
+        HubRings {
+            records,
+            events,
+            deadline,
+        },
+        params,
+    )?;
+    if let Some(w) = warning {
+        eprintln!("{w}");
+    }
 
     let (tx, rx) = std::sync::mpsc::channel::<RtReport>();
     let live_rt = Arc::clone(&live);
@@ -192,34 +227,6 @@ pub fn run<B: Bus + 'static>(
         .recv()
         .map_err(|_| SessionError::Thread("the RT thread died during set-up".into()))?;
     eprintln!("{}", rt.message());
-
-    let rec_done = Arc::new(AtomicBool::new(false));
-    let rec_done2 = Arc::clone(&rec_done);
-    let recorder = std::thread::Builder::new()
-        .name("vscd-rec".into())
-        .spawn(move || {
-            let mut kept: VecDeque<Record> = VecDeque::with_capacity(1 << 18);
-            let mut events = Vec::new();
-            loop {
-                let finished = rec_done2.load(Relaxed);
-                while let Some(r) = cons.try_pop() {
-                    if kept.len() == MAX_RECORDS {
-                        kept.pop_front();
-                    }
-                    kept.push_back(r);
-                }
-                while let Some(e) = ev_cons.try_pop() {
-                    eprintln!("{}", event_line(&e));
-                    events.push(e);
-                }
-                if finished {
-                    break;
-                }
-                std::thread::sleep(Duration::from_millis(2));
-            }
-            (Vec::from(kept), events)
-        })
-        .map_err(|e| SessionError::Thread(e.to_string()))?;
 
     let started = Instant::now();
     let status_every = if opts.status && f.daemon.status_hz > 0.0 {
@@ -240,7 +247,11 @@ pub fn run<B: Bus + 'static>(
         }
         if signals.reset.swap(false, Relaxed) {
             eprintln!("vscd: reset-fault requested (SIGUSR1)");
-            if cmd_prod.try_push(Command::ResetFault).is_err() {
+            let pushed = commands
+                .lock()
+                .map(|mut q| q.try_push(Command::ResetFault).is_ok())
+                .unwrap_or(false);
+            if !pushed {
                 eprintln!("vscd: command queue full; reset-fault not passed on");
             }
         }
@@ -266,10 +277,7 @@ pub fn run<B: Bus + 'static>(
     let outcome = rt_thread
         .join()
         .map_err(|_| SessionError::Thread("the RT thread panicked".into()))?;
-    rec_done.store(true, Relaxed);
-    let (records, events) = recorder
-        .join()
-        .map_err(|_| SessionError::Thread("the recorder thread panicked".into()))?;
+    let hub = hub.finish();
     if let Some(crate::r#loop::LoopError::Bus(e)) = outcome.error {
         // The peer leaving at the end of an emulated run is normal.
         if !(e == BusError::Closed && stop.load(Relaxed)) {
@@ -278,12 +286,129 @@ pub fn run<B: Bus + 'static>(
     }
     Ok(RunReport {
         outcome,
-        records,
-        events,
+        records: hub.records,
+        events: hub.events,
         rt,
         interrupted,
         summary: None,
+        telemetry: hub.telemetry,
+        telemetry_error: hub.telemetry_error,
+        telemetry_dropped: hub.telemetry_dropped,
+        recording: hub.recording,
     })
+}
+
+/// The hub's plan from the settings: telemetry per `[telemetry]`,
+/// recording per `[record]`.
+pub fn hub_config(settings: &Settings) -> HubConfig {
+    let f = &settings.file;
+    let t = &f.telemetry;
+    let zenoh = t.enabled.then(|| vsc_telemetry::ZenohSettings {
+        mode: match t.mode {
+            vsc_config::telemetry::ZenohMode::Peer => vsc_telemetry::Mode::Peer,
+            vsc_config::telemetry::ZenohMode::Client => vsc_telemetry::Mode::Client,
+            vsc_config::telemetry::ZenohMode::Router => vsc_telemetry::Mode::Router,
+        },
+        listen: t.listen.clone(),
+        connect: t.connect.clone(),
+        config_file: t.zenoh_config.clone(),
+    });
+    let r = &f.record;
+    let record = r.enabled.then(|| {
+        (
+            vsc_recorder::RecorderSettings {
+                dir: r.dir.clone(),
+                prefix: f.daemon.rig_id.clone(),
+                max_file_bytes: r.max_file_bytes,
+                max_file_s: r.max_file_s,
+                compression: match r.compression {
+                    vsc_config::telemetry::RecordCompression::Zstd => {
+                        vsc_recorder::Compression::Zstd
+                    }
+                    vsc_config::telemetry::RecordCompression::Lz4 => vsc_recorder::Compression::Lz4,
+                    vsc_config::telemetry::RecordCompression::None => {
+                        vsc_recorder::Compression::None
+                    }
+                },
+                flush_s: r.flush_s,
+            },
+            run_meta(settings),
+        )
+    });
+    let f_sample = f.rig.controller.f_sample_hz;
+    HubConfig {
+        rig_id: f.daemon.rig_id.clone(),
+        zenoh,
+        zenoh_required: t.required,
+        record,
+        batch_samples: t.batch_samples,
+        state_period: Duration::from_secs_f64(1.0 / t.state_hz),
+        state_window: (5.0 * f_sample / f.rig.plant.grid.f_hz).round() as usize,
+        dt_s: 1.0 / f_sample,
+        max_records: MAX_RECORDS,
+        rt_cpu: f.rt.cpu,
+        print_events: true,
+    }
+}
+
+/// What an MCAP file says about its run: the configuration (metadata
+/// `vsc.run`, the file as the attachment) and the computed gains
+/// (`vsc.gains`).
+pub fn run_meta(settings: &Settings) -> vsc_recorder::RunMeta {
+    use std::collections::BTreeMap;
+    let f = &settings.file;
+    let c = &f.rig.controller;
+    let d = &f.rig.design;
+    let mut metadata = BTreeMap::new();
+    let mut put = |k: &str, v: String| {
+        metadata.insert(k.to_string(), v);
+    };
+    put("rig_id", f.daemon.rig_id.clone());
+    put("config_name", f.name.clone());
+    put("vscd_version", env!("CARGO_PKG_VERSION").to_string());
+    put("f_sample_hz", c.f_sample_hz.to_string());
+    put("voltage_divider", c.voltage_divider.to_string());
+    put("vo_ref_v", c.vo_ref_v.to_string());
+    put("q_ref_var", c.q_ref_var.to_string());
+    put("grid_f_hz", f.rig.plant.grid.f_hz.to_string());
+    put("grid_rms_v", f.rig.plant.grid.v_rms.to_string());
+    put("co_f", f.rig.plant.co_f.to_string());
+    put("ls_h", f.rig.plant.ls_h.to_string());
+    put("timing", format!("{:?}", f.rt.timing).to_lowercase());
+    put("can_base_id", format!("0x{:03x}", f.bus.base_id));
+    let mut gains = BTreeMap::new();
+    let mut g = |k: &str, v: f64| {
+        gains.insert(k.to_string(), v.to_string());
+    };
+    g("kp_a_per_v", d.kp);
+    g("ti_s", d.ti);
+    g("tf_s", d.tf);
+    g("f_n_hz", d.natural_freq_hz());
+    g("phase_margin_deg", d.phase_margin_deg);
+    g("beta", d.beta);
+    g("xi", d.xi);
+    if let Ok(i3) = vsc_control::analysis::i3_percent(d) {
+        g("i3_percent", i3);
+    }
+    gains.insert(
+        "scheme".into(),
+        match d.scheme {
+            vsc_control::design::Scheme::Conventional => "conventional".into(),
+            vsc_control::design::Scheme::Improved => "improved".into(),
+        },
+    );
+    let epoch_ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as i128)
+        .unwrap_or(0);
+    vsc_recorder::RunMeta {
+        rig_id: f.daemon.rig_id.clone(),
+        config_name: f.name.clone(),
+        config_text: settings.text.clone(),
+        metadata,
+        gains,
+        mono_to_epoch_ns: epoch_ns - i128::from(vsc_bus::monotonic_ns()),
+    }
 }
 
 /// One transition as a log line.

@@ -580,6 +580,8 @@ mod tests {
             state_at_stop: vsc_proto::DaemonState::Running,
             events_dropped: 0,
             hold_frames: 0,
+            deadline_dropped: 0,
+            updates_applied: 0,
             error: None,
         };
         let steps = [

@@ -111,12 +111,27 @@ pub struct Observation {
 }
 
 /// Commands from outside the RT loop.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Command {
     /// Clear a latched fault (refused while a trip condition is present).
     ResetFault,
     /// Stop: PWM off for good.
     Stop,
+    /// A new parameter set, validated outside the loop, applied as a whole
+    /// at one voltage-loop tick boundary (double-buffered: the complete set
+    /// travels in the command).
+    Apply(ParamUpdate),
+}
+
+/// A complete, validated parameter set for [`Command::Apply`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ParamUpdate {
+    /// DC-bus setpoint \[V\]: Vo_ref slews to it at `ramp_v_per_s`.
+    pub vo_setpoint: f64,
+    /// Reactive power reference \[var\].
+    pub q_ref_var: f64,
+    /// A new DC-bus design (scheme and gains), if it changed.
+    pub design: Option<vsc_control::design::DcBusDesign>,
 }
 
 /// Why a transition happened.
@@ -329,6 +344,12 @@ impl Supervisor {
                 None
             }
             Command::Stop => self.stop(),
+            Command::Apply(u) => {
+                if u.vo_setpoint.is_finite() && u.vo_setpoint > 0.0 {
+                    self.lim.vo_setpoint = u.vo_setpoint;
+                }
+                None
+            }
         }
     }
 
@@ -500,7 +521,11 @@ impl Supervisor {
                     transition = Some(self.go(DaemonState::Running, Cause::RampDone));
                 }
             }
-            DaemonState::Running => {}
+            DaemonState::Running => {
+                // A new setpoint is approached at the ramp rate, both ways.
+                let d = self.lim.vo_setpoint - self.vo_ref;
+                self.vo_ref += d.clamp(-self.ramp_step, self.ramp_step);
+            }
         }
         if transition.is_some_and(|t| t.to == DaemonState::Fault && t.from != DaemonState::Fault) {
             reset_controller = true;

@@ -268,7 +268,7 @@ fn a_frozen_stage_trips_the_can_timeout_within_its_time() {
         .rev()
         .find(|r| r.seq < FAULT_SAMPLE)
         .expect("samples before the freeze");
-    let took_ns = ev.t_ns - last.t_rx_ns;
+    let took_ns = ev.t_ns - last.t_ns;
     eprintln!(
         "frozen stage: CAN timeout trip {:.1} ms after the last sample",
         took_ns as f64 * 1e-6

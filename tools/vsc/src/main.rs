@@ -14,8 +14,12 @@
 
 mod busload_cmd;
 mod design_cmd;
+mod log_cmd;
+mod mon;
+mod params_cmd;
 mod plots;
 mod repro;
+mod router_cmd;
 mod sim_cmd;
 mod sweep;
 
@@ -89,6 +93,14 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Live terminal dashboard of one rig (or `--all`) over zenoh.
+    Mon(mon::Args),
+    /// Summary, CSV export, plots and recovery of an MCAP run file.
+    Log(log_cmd::Args),
+    /// Get or set a rig's parameters, or send it a command, over zenoh.
+    Params(params_cmd::Args),
+    /// A zenoh router on loopback (for a fleet of rigs and monitors).
+    Router(router_cmd::Args),
 }
 
 fn main() -> ExitCode {
@@ -109,6 +121,10 @@ fn main() -> ExitCode {
         } => sim_cmd::run(scenario.as_deref(), &out, model.as_deref(), no_files, json),
         Cmd::Repro { config_dir, json } => repro::run(&config_dir, json),
         Cmd::BusLoad { config, json } => busload_cmd::run(&config, json),
+        Cmd::Mon(a) => mon::run(a),
+        Cmd::Log(a) => log_cmd::run(a),
+        Cmd::Params(a) => params_cmd::run(a),
+        Cmd::Router(a) => router_cmd::run(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

@@ -272,6 +272,7 @@ impl Lockstep {
             records: mut rec,
             events: mut ev,
             commands: mut cmd,
+            ..
         } = taps;
         let live_rt = Arc::clone(&live);
         let stop_rt = Arc::clone(&stop);

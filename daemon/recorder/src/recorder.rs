@@ -1,0 +1,390 @@
+//! The recorder: a bounded queue the daemon's non-RT side feeds without ever
+//! blocking ([`Recorder::send`]) and the thread `vscd-mcap` that encodes the
+//! items, writes them, flushes at least every `flush_s`, rotates files by
+//! size and data age and, on [`Recorder::finish`], drains the queue and
+//! finishes the last file.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError, sync_channel};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+
+use crate::encode::{encode_json, encode_sample};
+use crate::file::{McapFile, file_path, utc_stamp};
+use crate::schema::Chan;
+use crate::{ChannelCounts, Item, RecordError, RecorderSettings, RunMeta};
+
+/// Items the queue holds by default (tick batches of 100: 2.5 s at 20 kHz).
+pub const DEFAULT_QUEUE_ITEMS: usize = 512;
+
+/// Live figures of a recorder.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct RecorderStats {
+    /// Messages handed to the MCAP writer, per channel.
+    pub messages: ChannelCounts,
+    /// Items refused by [`Recorder::send`] (queue full or recorder stopped).
+    pub dropped_items: u64,
+    /// Ticks in the refused items.
+    pub dropped_ticks: u64,
+    /// Files opened.
+    pub files: u64,
+    /// Bytes written to the files.
+    pub bytes: u64,
+    /// The error that stopped the writer thread, if any.
+    pub error: Option<String>,
+}
+
+/// What a finished recording wrote.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RecordSummary {
+    /// The files, in order.
+    pub files: Vec<PathBuf>,
+    /// Messages written, per channel.
+    pub messages: ChannelCounts,
+    /// Items refused by [`Recorder::send`].
+    pub dropped_items: u64,
+    /// Ticks in the refused items.
+    pub dropped_ticks: u64,
+    /// Bytes of all files.
+    pub bytes: u64,
+}
+
+#[derive(Default)]
+struct Shared {
+    counts: [AtomicU64; 4],
+    dropped_items: AtomicU64,
+    dropped_ticks: AtomicU64,
+    files: AtomicU64,
+    bytes: AtomicU64,
+    error: Mutex<Option<String>>,
+}
+
+/// A running recording.
+pub struct Recorder {
+    tx: Option<SyncSender<Item>>,
+    thread: Option<JoinHandle<Result<RecordSummary, RecordError>>>,
+    shared: Arc<Shared>,
+}
+
+impl std::fmt::Debug for Recorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Recorder")
+            .field("stats", &self.stats())
+            .finish_non_exhaustive()
+    }
+}
+
+fn check(s: &RecorderSettings) -> Result<(), RecordError> {
+    let bad = |m: String| Err(RecordError::Settings(m));
+    if !(s.flush_s > 0.0 && s.flush_s <= 1.0) {
+        return bad(format!(
+            "flush_s = {} (accepted 0 < flush_s <= 1)",
+            s.flush_s
+        ));
+    }
+    if !(s.max_file_s >= 0.0 && s.max_file_s.is_finite()) {
+        return bad(format!("max_file_s = {} (accepted >= 0)", s.max_file_s));
+    }
+    if s.max_file_bytes != 0 && s.max_file_bytes < 64 * 1024 {
+        return bad(format!(
+            "max_file_bytes = {} (accepted 0 = no limit, or >= 65536)",
+            s.max_file_bytes
+        ));
+    }
+    if s.prefix.is_empty() || s.prefix.contains(['/', '\\']) || s.prefix.starts_with('.') {
+        return bad(format!(
+            "prefix {:?} (a rig id: not empty, no '/', not starting with '.')",
+            s.prefix
+        ));
+    }
+    Ok(())
+}
+
+impl Recorder {
+    /// Creates the folder and the first file (so errors show here) and
+    /// starts the writer thread `vscd-mcap`.
+    pub fn start(s: RecorderSettings, meta: RunMeta) -> Result<Recorder, RecordError> {
+        Self::start_with_queue(s, meta, DEFAULT_QUEUE_ITEMS)
+    }
+
+    /// [`Recorder::start`] with a queue of `items` items.
+    pub fn start_with_queue(
+        s: RecorderSettings,
+        meta: RunMeta,
+        items: usize,
+    ) -> Result<Recorder, RecordError> {
+        check(&s)?;
+        std::fs::create_dir_all(&s.dir).map_err(|e| RecordError::io("creating", &s.dir, e))?;
+        let stamp = utc_stamp((crate::file::epoch_now_ns() / 1_000_000_000) as i64);
+        let chunk_size = chunk_size(&s);
+        let first = McapFile::create(
+            file_path(&s.dir, &s.prefix, &stamp, 0),
+            &meta,
+            0,
+            s.compression,
+            chunk_size,
+        )?;
+        let shared = Arc::new(Shared::default());
+        shared.files.store(1, Ordering::Relaxed);
+        shared.bytes.store(first.len(), Ordering::Relaxed);
+        let (tx, rx) = sync_channel(items.max(1));
+        let mut w = Worker {
+            files: vec![first.path.clone()],
+            file: Some(first),
+            s,
+            meta,
+            stamp,
+            chunk_size,
+            shared: shared.clone(),
+            buf: Vec::with_capacity(1024),
+            finished_bytes: 0,
+            total: ChannelCounts::default(),
+        };
+        let thread = std::thread::Builder::new()
+            .name("vscd-mcap".into())
+            .spawn(move || {
+                let r = w.run(rx);
+                if let Err(e) = &r {
+                    *w.shared.error.lock().unwrap_or_else(|p| p.into_inner()) = Some(e.to_string());
+                }
+                r
+            })
+            .map_err(|e| RecordError::Thread(e.to_string()))?;
+        Ok(Recorder {
+            tx: Some(tx),
+            thread: Some(thread),
+            shared,
+        })
+    }
+
+    /// Queues `item` without blocking; `false` (and counted) when the queue
+    /// is full or the writer stopped.
+    pub fn send(&self, item: Item) -> bool {
+        let Some(tx) = &self.tx else { return false };
+        match tx.try_send(item) {
+            Ok(()) => true,
+            Err(TrySendError::Full(item) | TrySendError::Disconnected(item)) => {
+                self.count_drop(&item);
+                false
+            }
+        }
+    }
+
+    /// Queues `item`, waiting for room (for tools and benches, not the
+    /// daemon); `false` (and counted) when the writer stopped.
+    pub fn send_blocking(&self, item: Item) -> bool {
+        let Some(tx) = &self.tx else { return false };
+        match tx.send(item) {
+            Ok(()) => true,
+            Err(e) => {
+                self.count_drop(&e.0);
+                false
+            }
+        }
+    }
+
+    fn count_drop(&self, item: &Item) {
+        self.shared.dropped_items.fetch_add(1, Ordering::Relaxed);
+        if let Item::Ticks(t) = item {
+            self.shared
+                .dropped_ticks
+                .fetch_add(t.len() as u64, Ordering::Relaxed);
+        }
+    }
+
+    /// Figures so far.
+    pub fn stats(&self) -> RecorderStats {
+        let c = |ch: Chan| self.shared.counts[ch.index()].load(Ordering::Relaxed);
+        RecorderStats {
+            messages: ChannelCounts {
+                samples: c(Chan::Samples),
+                state: c(Chan::State),
+                deadline: c(Chan::Deadline),
+                events: c(Chan::Events),
+            },
+            dropped_items: self.shared.dropped_items.load(Ordering::Relaxed),
+            dropped_ticks: self.shared.dropped_ticks.load(Ordering::Relaxed),
+            files: self.shared.files.load(Ordering::Relaxed),
+            bytes: self.shared.bytes.load(Ordering::Relaxed),
+            error: self
+                .shared
+                .error
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .clone(),
+        }
+    }
+
+    /// Drains the queue, writes the summary and footer of the last file and
+    /// stops the thread.
+    pub fn finish(mut self) -> Result<RecordSummary, RecordError> {
+        self.stop()
+    }
+
+    fn stop(&mut self) -> Result<RecordSummary, RecordError> {
+        drop(self.tx.take());
+        let Some(t) = self.thread.take() else {
+            return Err(RecordError::Thread("already finished".into()));
+        };
+        let mut r = t
+            .join()
+            .map_err(|_| RecordError::Thread("the writer thread panicked".into()))?;
+        if let Ok(s) = &mut r {
+            s.dropped_items = self.shared.dropped_items.load(Ordering::Relaxed);
+            s.dropped_ticks = self.shared.dropped_ticks.load(Ordering::Relaxed);
+        }
+        r
+    }
+}
+
+impl Drop for Recorder {
+    /// Finishes the files when the recorder is dropped without
+    /// [`Recorder::finish`] (errors are lost then).
+    fn drop(&mut self) {
+        if self.thread.is_some() {
+            let _ = self.stop();
+        }
+    }
+}
+
+/// Chunks of 1 MiB (uncompressed), smaller for small files so size
+/// rotation stays close to its limit.
+fn chunk_size(s: &RecorderSettings) -> u64 {
+    let full = 1 << 20;
+    if s.max_file_bytes == 0 {
+        full
+    } else {
+        (s.max_file_bytes / 4).clamp(16 * 1024, full)
+    }
+}
+
+struct Worker {
+    file: Option<McapFile>,
+    files: Vec<PathBuf>,
+    s: RecorderSettings,
+    meta: RunMeta,
+    stamp: String,
+    chunk_size: u64,
+    shared: Arc<Shared>,
+    buf: Vec<u8>,
+    finished_bytes: u64,
+    total: ChannelCounts,
+}
+
+impl Worker {
+    fn run(&mut self, rx: Receiver<Item>) -> Result<RecordSummary, RecordError> {
+        let period = Duration::from_secs_f64(self.s.flush_s);
+        let mut next_flush = Instant::now() + period;
+        loop {
+            let wait = next_flush.saturating_duration_since(Instant::now());
+            match rx.recv_timeout(wait) {
+                Ok(item) => self.write_item(item)?,
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => break,
+            }
+            let now = Instant::now();
+            if now >= next_flush {
+                self.file_mut().flush()?;
+                self.publish();
+                next_flush = now + period;
+            }
+        }
+        let last = self.file.take().expect("a file is open");
+        self.total_add(&last.counts);
+        self.finished_bytes += last.finish()?;
+        self.shared
+            .bytes
+            .store(self.finished_bytes, Ordering::Relaxed);
+        Ok(RecordSummary {
+            files: std::mem::take(&mut self.files),
+            messages: self.total,
+            dropped_items: 0,
+            dropped_ticks: 0,
+            bytes: self.finished_bytes,
+        })
+    }
+
+    fn file_mut(&mut self) -> &mut McapFile {
+        self.file.as_mut().expect("a file is open")
+    }
+
+    fn total_add(&mut self, c: &ChannelCounts) {
+        for ch in Chan::ALL {
+            self.total.add(ch, c.get(ch));
+        }
+    }
+
+    /// Publishes the counts and sizes to [`Recorder::stats`].
+    fn publish(&self) {
+        let f = self.file.as_ref().expect("a file is open");
+        for ch in Chan::ALL {
+            self.shared.counts[ch.index()]
+                .store(self.total.get(ch) + f.counts.get(ch), Ordering::Relaxed);
+        }
+        self.shared
+            .bytes
+            .store(self.finished_bytes + f.len(), Ordering::Relaxed);
+    }
+
+    /// Starts the next file when the present one is full or old.
+    #[inline]
+    fn rotate_if_due(&mut self, t_ns: u64) -> Result<(), RecordError> {
+        let f = self.file.as_ref().expect("a file is open");
+        let by_size = self.s.max_file_bytes != 0 && f.len() >= self.s.max_file_bytes;
+        let by_age = self.s.max_file_s > 0.0
+            && f.first_t_ns
+                .is_some_and(|t0| t_ns.saturating_sub(t0) as f64 >= self.s.max_file_s * 1e9);
+        if by_size || by_age {
+            let old = self.file.take().expect("a file is open");
+            self.total_add(&old.counts);
+            self.finished_bytes += old.finish()?;
+            let index = self.files.len() as u32;
+            let next = McapFile::create(
+                file_path(&self.s.dir, &self.s.prefix, &self.stamp, index),
+                &self.meta,
+                index,
+                self.s.compression,
+                self.chunk_size,
+            )?;
+            self.files.push(next.path.clone());
+            self.file = Some(next);
+            self.shared.files.fetch_add(1, Ordering::Relaxed);
+        }
+        Ok(())
+    }
+
+    fn write_item(&mut self, item: Item) -> Result<(), RecordError> {
+        match item {
+            Item::Ticks(ticks) => {
+                for r in &ticks {
+                    self.rotate_if_due(r.t_ns)?;
+                    encode_sample(r, &mut self.buf);
+                    let f = self.file.as_mut().expect("a file is open");
+                    f.write(Chan::Samples, r.t_ns, &self.buf)?;
+                }
+            }
+            Item::State(m) => self.write_json(Chan::State, m.t_ns, &m)?,
+            Item::Deadline(m) => self.write_json(Chan::Deadline, m.t_ns, &m)?,
+            Item::Event(m) => self.write_json(Chan::Events, m.t_ns, &m)?,
+        }
+        self.publish();
+        Ok(())
+    }
+
+    fn write_json<T: Serialize>(&mut self, ch: Chan, t_ns: u64, m: &T) -> Result<(), RecordError> {
+        self.rotate_if_due(t_ns)?;
+        let path = self.file_mut().path.clone();
+        encode_json(m, &mut self.buf).map_err(|e| RecordError::Decode {
+            path,
+            topic: ch.topic().into(),
+            sequence: 0,
+            reason: format!("encoding: {e}"),
+        })?;
+        let f = self.file.as_mut().expect("a file is open");
+        f.write(ch, t_ns, &self.buf)
+    }
+}

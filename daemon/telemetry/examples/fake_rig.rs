@@ -1,0 +1,167 @@
+//! A stand-in rig for trying the tools without the daemon: publishes
+//! synthetic 20 kHz samples (batches of 100), state at 10 Hz, deadline at
+//! 2 Hz and an event at start, and answers params (vo_ref_v accepted in
+//! 350..=450 V) until SIGINT/SIGTERM.
+//!
+//! ```sh
+//! cargo run -p vsc-telemetry --example fake_rig -- RIG [peer|client] [EP]
+//! # peer (default): listens on EP (tcp/127.0.0.1:7447); client: connects to EP
+//! ```
+
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use vsc_proto::telemetry::{
+    DeadlineRecord, EventMsg, Params, ParamsReply, ParamsRequest, StateMsg, TickRecord,
+};
+use vsc_telemetry::{Mode, ParamsHandler, Publisher, ZenohSettings};
+
+struct Handler(Mutex<Params>);
+
+impl Handler {
+    fn reply(&self, error: Option<String>) -> ParamsReply {
+        ParamsReply {
+            ok: error.is_none(),
+            error,
+            params: self.0.lock().unwrap().clone(),
+        }
+    }
+}
+
+impl ParamsHandler for Handler {
+    fn get(&self) -> ParamsReply {
+        self.reply(None)
+    }
+    fn set(&self, json: &[u8]) -> ParamsReply {
+        let req: ParamsRequest = match serde_json::from_slice(json) {
+            Ok(r) => r,
+            Err(e) => return self.reply(Some(format!("invalid set request: {e}"))),
+        };
+        if let Some(v) = req.vo_ref_v {
+            if !(350.0..=450.0).contains(&v) {
+                return self.reply(Some(format!(
+                    "vo_ref_v = {v} V is outside the accepted range 350..=450 V"
+                )));
+            }
+            self.0.lock().unwrap().vo_ref_v = v;
+        }
+        self.reply(None)
+    }
+    fn command(&self, cmd: &str) -> ParamsReply {
+        match cmd {
+            "reset-fault" | "stop" => self.reply(None),
+            _ => self.reply(Some(format!("unknown command {cmd:?}"))),
+        }
+    }
+}
+
+#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
+async fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let rig = args.first().cloned().unwrap_or_else(|| "rig-1".into());
+    let mode: Mode = args
+        .get(1)
+        .map(|m| m.parse())
+        .transpose()?
+        .unwrap_or_default();
+    let ep = args
+        .get(2)
+        .cloned()
+        .unwrap_or_else(|| "tcp/127.0.0.1:7447".into());
+    let settings = ZenohSettings {
+        mode,
+        listen: if mode == Mode::Client {
+            vec![]
+        } else {
+            vec![ep.clone()]
+        },
+        connect: if mode == Mode::Client {
+            vec![ep.clone()]
+        } else {
+            vec![]
+        },
+        config_file: None,
+    };
+    let stop = vsc_telemetry::shutdown::termination_flag()?;
+    let handler = Arc::new(Handler(Mutex::new(Params {
+        vo_ref_v: 400.0,
+        q_ref_var: 0.0,
+        scheme: "improved".into(),
+        target_i3_percent: 1.0,
+        phase_margin_deg: 45.0,
+        kp: 0.0865,
+        ti_s: 0.0406,
+        tf_s: 0.0035,
+        f_n_hz: 6.4,
+        set_allowed: true,
+    })));
+    let p = Publisher::open(&settings, &rig, handler.clone()).await?;
+    println!("fake rig {rig}: {mode} on {ep}");
+    p.event(&EventMsg {
+        t_ns: vsc_bus::monotonic_ns(),
+        seq: 0,
+        from: "init".into(),
+        to: "run".into(),
+        cause: "start".into(),
+        faults: vec![],
+        latched: vec![],
+    })
+    .await?;
+    let mut tick = tokio::time::interval(Duration::from_millis(5));
+    let (mut seq, mut n) = (0u64, 0u64);
+    while !stop.load(Ordering::Relaxed) {
+        tick.tick().await;
+        n += 1;
+        let vo_ref = handler.0.lock().unwrap().vo_ref_v;
+        let batch: Vec<TickRecord> = (0..100)
+            .map(|i| {
+                let t = (seq + i) as f64 / 20_000.0;
+                let th = std::f64::consts::TAU * 50.0 * t;
+                TickRecord {
+                    seq: seq + i,
+                    t_ns: vsc_bus::monotonic_ns(),
+                    v_s: 325.27 * th.sin(),
+                    i_s: 5.97 * th.sin() + 0.2 * (3.0 * th).sin(),
+                    v_o: vo_ref + 2.0 * (2.0 * th).sin(),
+                    ip_ref: 5.97,
+                    theta: th % std::f64::consts::TAU,
+                    omega: 314.159,
+                    v1: 325.27,
+                    vo_ref,
+                    state: 3,
+                    pwm: true,
+                    ..TickRecord::default()
+                }
+            })
+            .collect();
+        seq += 100;
+        p.samples(&batch).await?;
+        if n % 20 == 0 {
+            p.state(&StateMsg {
+                t_ns: vsc_bus::monotonic_ns(),
+                seq,
+                state: "run".into(),
+                vo_mean_v: vo_ref,
+                ip_ref_mean_a: 5.97,
+                v1_v: 325.27,
+                f_hz: 50.0,
+                vo_ref_v: vo_ref,
+                records: 2000,
+                ..StateMsg::default()
+            })
+            .await?;
+        }
+        if n % 100 == 0 {
+            p.deadline(&DeadlineRecord {
+                t_ns: vsc_bus::monotonic_ns(),
+                ticks: seq,
+                ..DeadlineRecord::default()
+            })
+            .await?;
+        }
+    }
+    println!("fake rig {rig}: stopping, {:?}", p.stats());
+    p.close().await?;
+    Ok(())
+}

@@ -1,0 +1,516 @@
+//! Harmonic content of the line current from sample batches: what `vsc mon`
+//! (and any other subscriber) shows as %I3 %I5 %I7 %I9 and THD.
+//!
+//! [`line_current_harmonics`] takes the newest whole grid cycles of a run of
+//! [`TickRecord`]s and evaluates the Fourier coefficients at the harmonic
+//! frequencies directly (a DFT at `h * f_grid`, not an FFT over bins), so the
+//! grid frequency need not divide the sampling rate: 50.5 Hz at 20 kHz is
+//! 396.04 samples per cycle. The integral over the window is the trapezoidal
+//! rule on the samples plus a linearly interpolated fractional last step, so
+//! the window is exactly `cycles / f_grid` long; for a periodic signal the
+//! rule is then spectrally accurate (exact for a grid frequency that divides
+//! the sampling rate, ~1e-5 % of the fundamental otherwise).
+//!
+//! [`Window`] keeps the newest contiguous records of one rig (a gap in the
+//! sequence numbers starts it afresh, since a DFT across a gap is wrong) and
+//! estimates the grid frequency (from the PLL's `omega`) and the sampling
+//! period (from `t_ns`) for it.
+//!
+//! Pure: nothing here does I/O.
+
+use serde::{Deserialize, Serialize};
+use vsc_proto::telemetry::TickRecord;
+
+/// Highest harmonic order in [`Harmonics::thd_percent`].
+pub const MAX_ORDER: usize = 39;
+
+/// Below this fundamental peak \[A\] there is no meaningful line current:
+/// [`line_current_harmonics`] returns None.
+pub const MIN_FUNDAMENTAL_A: f64 = 0.05;
+
+/// Grid frequency assumed when the records carry no plausible PLL frequency
+/// \[Hz\].
+pub const NOMINAL_F_GRID_HZ: f64 = 50.0;
+
+/// Sampling period assumed when the records' times are not usable \[s\]
+/// (20 kHz).
+pub const NOMINAL_DT_S: f64 = 50e-6;
+
+/// Accepted range of a PLL frequency estimate \[Hz\]; outside it the nominal
+/// one is used.
+pub const F_GRID_RANGE_HZ: (f64, f64) = (40.0, 70.0);
+
+/// Accepted range of a sampling period estimate \[s\]; outside it the
+/// nominal one is used.
+pub const DT_RANGE_S: (f64, f64) = (5e-6, 1e-3);
+
+/// The orders reported one by one in [`Harmonics::percent`].
+pub const ORDERS: [usize; 4] = [3, 5, 7, 9];
+
+/// Harmonic content of the line current over a whole number of grid cycles.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Harmonics {
+    /// Grid cycles in the window.
+    pub cycles: usize,
+    /// Peak amplitude of the fundamental \[A\].
+    pub fundamental_a: f64,
+    /// %I3, %I5, %I7, %I9: peak of each order in percent of the fundamental
+    /// (orders [`ORDERS`]).
+    pub percent: [f64; 4],
+    /// Total harmonic distortion over orders 2..=[`MAX_ORDER`] \[%\].
+    pub thd_percent: f64,
+}
+
+impl Harmonics {
+    /// %I3.
+    pub fn i3_percent(&self) -> f64 {
+        self.percent[0]
+    }
+}
+
+/// Harmonics of the line current `i_s` over the largest whole number of grid
+/// cycles at the end of `records` (the newest ones), for a grid at
+/// `f_grid_hz` sampled every `dt_s`; the records must be uniformly spaced
+/// (contiguous sequence numbers, see [`Window`]).
+///
+/// None with less than one grid cycle of records, non-positive or
+/// non-finite `f_grid_hz` / `dt_s`, or a fundamental below
+/// [`MIN_FUNDAMENTAL_A`].
+pub fn line_current_harmonics(
+    records: &[TickRecord],
+    f_grid_hz: f64,
+    dt_s: f64,
+) -> Option<Harmonics> {
+    if !(f_grid_hz.is_finite() && dt_s.is_finite() && f_grid_hz > 0.0 && dt_s > 0.0) {
+        return None;
+    }
+    let n = records.len();
+    if n < 2 {
+        return None;
+    }
+    // Samples per grid cycle and the whole cycles the records span
+    // (n samples span n - 1 steps).
+    let per_cycle = 1.0 / (f_grid_hz * dt_s);
+    let span = (n - 1) as f64;
+    // A hair of tolerance so that exactly k cycles of samples count as k.
+    let cycles = ((span + 1e-9) / per_cycle).floor();
+    if cycles < 1.0 {
+        return None;
+    }
+    let len = cycles * per_cycle; // window length in steps (real)
+    // Full trapezoid steps and a fractional last step (0..1); a fraction
+    // within 1e-6 of a step is rounded away.
+    let (whole, frac) = {
+        let w = len.floor();
+        let f = len - w;
+        if f > 1.0 - 1e-6 {
+            (w as usize + 1, 0.0)
+        } else if f < 1e-6 {
+            (w as usize, 0.0)
+        } else {
+            (w as usize, f)
+        }
+    };
+    let needed = whole + 1 + usize::from(frac > 0.0);
+    if needed > n {
+        return None;
+    }
+    let x: Vec<f64> = records[n - needed..].iter().map(|r| r.i_s).collect();
+    let cycles = cycles as usize;
+
+    // c_h = (2 / len) * integral of x(u) e^{-j h w u} du over [0, len] steps.
+    let w1 = core::f64::consts::TAU / per_cycle; // rad per step, fundamental
+    let coeff = |h: usize| -> f64 {
+        let w = w1 * h as f64;
+        let (s, c) = w.sin_cos();
+        let step = (c, -s);
+        let mut z = (1.0, 0.0); // e^{-j w k}
+        let (mut re, mut im) = (0.0, 0.0);
+        let g = |k: usize, z: (f64, f64)| (x[k] * z.0, x[k] * z.1);
+        let mut g_prev = (0.0, 0.0);
+        let mut g_last = (0.0, 0.0);
+        for k in 0..=whole {
+            let gk = g(k, z);
+            let wgt = if k == 0 || k == whole { 0.5 } else { 1.0 };
+            re += wgt * gk.0;
+            im += wgt * gk.1;
+            g_prev = gk;
+            z = (z.0 * step.0 - z.1 * step.1, z.0 * step.1 + z.1 * step.0);
+            if k == whole && frac > 0.0 {
+                g_last = g(k + 1, z);
+            }
+        }
+        if frac > 0.0 {
+            // Linear interpolation of g over [whole, whole + frac].
+            re += frac * g_prev.0 + 0.5 * frac * frac * (g_last.0 - g_prev.0);
+            im += frac * g_prev.1 + 0.5 * frac * frac * (g_last.1 - g_prev.1);
+        }
+        2.0 / len * re.hypot(im)
+    };
+
+    let a1 = coeff(1);
+    if a1.is_nan() || a1 < MIN_FUNDAMENTAL_A {
+        return None;
+    }
+    let mut percent = [0.0; 4];
+    let mut sq = 0.0;
+    for h in 2..=MAX_ORDER {
+        let p = 100.0 * coeff(h) / a1;
+        sq += p * p;
+        if let Some(i) = ORDERS.iter().position(|&o| o == h) {
+            percent[i] = p;
+        }
+    }
+    Some(Harmonics {
+        cycles,
+        fundamental_a: a1,
+        percent,
+        thd_percent: sq.sqrt(),
+    })
+}
+
+/// Grid frequency of `records` from the PLL: mean `omega / 2 pi` \[Hz\];
+/// [`NOMINAL_F_GRID_HZ`] when empty or outside [`F_GRID_RANGE_HZ`] (PLL not
+/// running).
+pub fn grid_frequency_hz(records: &[TickRecord]) -> f64 {
+    if records.is_empty() {
+        return NOMINAL_F_GRID_HZ;
+    }
+    let mean = records.iter().map(|r| r.omega).sum::<f64>() / records.len() as f64;
+    let f = mean / core::f64::consts::TAU;
+    if f.is_finite() && (F_GRID_RANGE_HZ.0..=F_GRID_RANGE_HZ.1).contains(&f) {
+        f
+    } else {
+        NOMINAL_F_GRID_HZ
+    }
+}
+
+/// Sampling period of `records` from their receive times and sequence
+/// numbers: `(t_last - t_first) / (seq_last - seq_first)` \[s\];
+/// [`NOMINAL_DT_S`] with fewer than two records or outside [`DT_RANGE_S`].
+pub fn sample_period_s(records: &[TickRecord]) -> f64 {
+    let (Some(a), Some(b)) = (records.first(), records.last()) else {
+        return NOMINAL_DT_S;
+    };
+    if b.seq <= a.seq || b.t_ns <= a.t_ns {
+        return NOMINAL_DT_S;
+    }
+    let dt = (b.t_ns - a.t_ns) as f64 * 1e-9 / (b.seq - a.seq) as f64;
+    if (DT_RANGE_S.0..=DT_RANGE_S.1).contains(&dt) {
+        dt
+    } else {
+        NOMINAL_DT_S
+    }
+}
+
+/// The newest records of one rig, at most `capacity`, with contiguous
+/// sequence numbers: a record whose `seq` is not the previous one's + 1
+/// clears the window first (a lost batch, a daemon restart).
+#[derive(Clone, Debug)]
+pub struct Window {
+    capacity: usize,
+    buf: Vec<TickRecord>,
+    resets: u64,
+}
+
+impl Window {
+    /// An empty window of at most `capacity` records (at least 1).
+    pub fn new(capacity: usize) -> Self {
+        let capacity = capacity.max(1);
+        Window {
+            capacity,
+            buf: Vec::with_capacity(2 * capacity),
+            resets: 0,
+        }
+    }
+
+    /// Capacity \[records\].
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// Appends `records` (in order), dropping the oldest beyond the capacity.
+    pub fn extend(&mut self, records: &[TickRecord]) {
+        for r in records {
+            if let Some(last) = self.buf.last()
+                && last.seq.checked_add(1) != Some(r.seq)
+            {
+                self.buf.clear();
+                self.resets += 1;
+            }
+            // Amortised O(1): drain only when twice the capacity is reached.
+            if self.buf.len() == 2 * self.capacity {
+                self.buf.drain(..self.capacity);
+            }
+            self.buf.push(*r);
+        }
+    }
+
+    /// The records, oldest first (at most the capacity).
+    pub fn records(&self) -> &[TickRecord] {
+        &self.buf[self.buf.len().saturating_sub(self.capacity)..]
+    }
+
+    /// Records held.
+    pub fn len(&self) -> usize {
+        self.records().len()
+    }
+
+    /// No record held.
+    pub fn is_empty(&self) -> bool {
+        self.buf.is_empty()
+    }
+
+    /// Times a discontinuity in the sequence numbers cleared the window.
+    pub fn resets(&self) -> u64 {
+        self.resets
+    }
+
+    /// Empties the window.
+    pub fn clear(&mut self) {
+        self.buf.clear();
+    }
+
+    /// Grid frequency of the held records ([`grid_frequency_hz`]).
+    pub fn grid_frequency_hz(&self) -> f64 {
+        grid_frequency_hz(self.records())
+    }
+
+    /// Sampling period of the held records ([`sample_period_s`]).
+    pub fn sample_period_s(&self) -> f64 {
+        sample_period_s(self.records())
+    }
+
+    /// Line-current harmonics of the held records with the estimated grid
+    /// frequency and sampling period.
+    pub fn harmonics(&self) -> Option<Harmonics> {
+        line_current_harmonics(
+            self.records(),
+            self.grid_frequency_hz(),
+            self.sample_period_s(),
+        )
+    }
+
+    /// Mean v_o \[V\] over the newest whole grid cycles held (which cancels
+    /// the double-frequency ripple), or over every record held when under
+    /// a cycle; None when empty.
+    pub fn vo_mean(&self) -> Option<f64> {
+        let r = self.records();
+        if r.is_empty() {
+            return None;
+        }
+        let per_cycle = 1.0 / (self.grid_frequency_hz() * self.sample_period_s());
+        let cycles = (r.len() as f64 / per_cycle + 1e-9).floor();
+        let n = if cycles >= 1.0 {
+            ((cycles * per_cycle).round() as usize).clamp(1, r.len())
+        } else {
+            r.len()
+        };
+        let r = &r[r.len() - n..];
+        Some(r.iter().map(|r| r.v_o).sum::<f64>() / n as f64)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::f64::consts::TAU;
+
+    const DT: f64 = 50e-6;
+
+    /// `n` records of i_s = 6 cos(wt) + 0.12 cos(3wt) + 0.03 cos(5wt + 1) at
+    /// `f` Hz, sampled every 50 us from phase `phase0`, with seq from 0 and
+    /// t_ns on the 50 us grid.
+    fn signal(n: usize, f: f64, phase0: f64) -> Vec<TickRecord> {
+        (0..n)
+            .map(|k| {
+                let th = TAU * f * k as f64 * DT + phase0;
+                TickRecord {
+                    seq: k as u64,
+                    t_ns: 1_000_000_000 + 50_000 * k as u64,
+                    i_s: 6.0 * th.cos() + 0.12 * (3.0 * th).cos() + 0.03 * (5.0 * th + 1.0).cos(),
+                    v_o: 400.0 + 2.0 * (2.0 * th).sin(),
+                    omega: TAU * f,
+                    ..TickRecord::default()
+                }
+            })
+            .collect()
+    }
+
+    fn thd_expected() -> f64 {
+        (2.0f64 * 2.0 + 0.5 * 0.5).sqrt()
+    }
+
+    fn assert_content(h: &Harmonics, tol: f64) {
+        assert!((h.fundamental_a - 6.0).abs() < 6.0 * tol / 100.0, "{h:?}");
+        assert!((h.percent[0] - 2.0).abs() < tol, "{h:?}");
+        assert!((h.percent[1] - 0.5).abs() < tol, "{h:?}");
+        assert!(h.percent[2] < tol && h.percent[3] < tol, "{h:?}");
+        assert!((h.thd_percent - thd_expected()).abs() < tol, "{h:?}");
+    }
+
+    #[test]
+    fn known_content_at_50_hz_whole_cycles() {
+        // 10 cycles of 400 samples plus the closing sample.
+        let r = signal(4001, 50.0, 0.3);
+        let h = line_current_harmonics(&r, 50.0, DT).unwrap();
+        assert_eq!(h.cycles, 10);
+        assert_content(&h, 0.001);
+        // Spectrally exact here: far below the tolerance.
+        assert!((h.percent[0] - 2.0).abs() < 1e-9, "{h:?}");
+        assert!((h.thd_percent - thd_expected()).abs() < 1e-9, "{h:?}");
+    }
+
+    #[test]
+    fn a_non_integer_number_of_cycles_is_truncated_to_whole_ones() {
+        // 7.37 cycles: the newest 7 are used, the content is unchanged.
+        let r = signal(2948, 50.0, 1.1);
+        let h = line_current_harmonics(&r, 50.0, DT).unwrap();
+        assert_eq!(h.cycles, 7);
+        assert_content(&h, 0.001);
+        // Without truncation (a DFT over all 2948 samples) the leakage
+        // would be visible: %I3 of a 7.37-cycle rectangle is far off.
+        let n = r.len() as f64;
+        let dft = |h: f64| {
+            let (mut re, mut im) = (0.0, 0.0);
+            for (k, x) in r.iter().enumerate() {
+                let a = TAU * 50.0 * h * k as f64 * DT;
+                re += x.i_s * a.cos();
+                im -= x.i_s * a.sin();
+            }
+            2.0 / n * re.hypot(im)
+        };
+        assert!((100.0 * dft(3.0) / dft(1.0) - 2.0).abs() > 0.05);
+    }
+
+    #[test]
+    fn a_50_5_hz_grid_is_still_exact() {
+        // 396.04 samples per cycle, 12 cycles and a bit.
+        let r = signal(4800, 50.5, 0.7);
+        let h = line_current_harmonics(&r, 50.5, DT).unwrap();
+        assert_eq!(h.cycles, 12);
+        assert_content(&h, 0.001);
+        // The fractional last step keeps the error at ~1e-7 %.
+        assert_content(&h, 1e-5);
+        // A 50 Hz assumption on the same data is visibly wrong: leakage.
+        let wrong = line_current_harmonics(&r, 50.0, DT).unwrap();
+        assert!((wrong.percent[0] - 2.0).abs() > 0.01, "{wrong:?}");
+    }
+
+    #[test]
+    fn exactly_one_cycle_is_enough_and_less_is_none() {
+        let r = signal(401, 50.0, 0.0);
+        let h = line_current_harmonics(&r, 50.0, DT).unwrap();
+        assert_eq!(h.cycles, 1);
+        assert_content(&h, 0.001);
+        assert_eq!(line_current_harmonics(&r[..400], 50.0, DT), None);
+        assert_eq!(line_current_harmonics(&[], 50.0, DT), None);
+        assert_eq!(line_current_harmonics(&r, 0.0, DT), None);
+        assert_eq!(line_current_harmonics(&r, 50.0, f64::NAN), None);
+    }
+
+    #[test]
+    fn silence_and_a_tiny_current_return_none() {
+        let mut r = signal(4001, 50.0, 0.0);
+        for x in &mut r {
+            x.i_s = 0.0;
+        }
+        assert_eq!(line_current_harmonics(&r, 50.0, DT), None);
+        // 0.04 A peak: below the 0.05 A threshold; 0.06 A: measured.
+        let scaled = |a: f64| -> Vec<TickRecord> {
+            signal(4001, 50.0, 0.0)
+                .into_iter()
+                .map(|mut x| {
+                    x.i_s *= a / 6.0;
+                    x
+                })
+                .collect()
+        };
+        assert_eq!(line_current_harmonics(&scaled(0.04), 50.0, DT), None);
+        let h = line_current_harmonics(&scaled(0.06), 50.0, DT).unwrap();
+        assert!((h.fundamental_a - 0.06).abs() < 1e-12);
+        assert!((h.percent[0] - 2.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_newest_cycles_are_used() {
+        // 250 older samples (under a cycle) of a different current, then 10
+        // cycles of the distorted one: only the newest 10 cycles count.
+        let tail = signal(4001, 50.0, 0.0);
+        let mut r: Vec<TickRecord> = (0..250)
+            .map(|k| TickRecord {
+                seq: k,
+                i_s: 50.0 * (k as f64 * 0.01).sin(),
+                ..TickRecord::default()
+            })
+            .collect();
+        r.extend(tail.iter().map(|x| TickRecord {
+            seq: x.seq + 250,
+            ..*x
+        }));
+        let h = line_current_harmonics(&r, 50.0, DT).unwrap();
+        assert_eq!(h.cycles, 10);
+        assert_content(&h, 0.001);
+        assert!((h.percent[0] - 2.0).abs() < 1e-9, "{h:?}");
+        // The oldest 10 cycles (which include the other current) differ.
+        let h = line_current_harmonics(&r[..4001], 50.0, DT).unwrap();
+        assert!((h.percent[0] - 2.0).abs() > 0.1, "{h:?}");
+    }
+
+    #[test]
+    fn frequency_and_period_estimates() {
+        let r = signal(1000, 50.5, 0.0);
+        assert!((grid_frequency_hz(&r) - 50.5).abs() < 1e-9);
+        assert!((sample_period_s(&r) - 50e-6).abs() < 1e-15);
+        // PLL not running: omega 0 -> nominal 50 Hz.
+        let idle: Vec<TickRecord> = r.iter().map(|x| TickRecord { omega: 0.0, ..*x }).collect();
+        assert_eq!(grid_frequency_hz(&idle), 50.0);
+        assert_eq!(grid_frequency_hz(&[]), 50.0);
+        // Times all equal (unusable): nominal 50 us; 100 us spacing: 100 us.
+        let flat: Vec<TickRecord> = r.iter().map(|x| TickRecord { t_ns: 5, ..*x }).collect();
+        assert_eq!(sample_period_s(&flat), 50e-6);
+        let slow: Vec<TickRecord> = r
+            .iter()
+            .map(|x| TickRecord {
+                t_ns: 100_000 * x.seq,
+                ..*x
+            })
+            .collect();
+        assert!((sample_period_s(&slow) - 100e-6).abs() < 1e-15);
+        assert_eq!(sample_period_s(&r[..1]), 50e-6);
+    }
+
+    #[test]
+    fn window_keeps_the_newest_and_restarts_on_a_gap() {
+        let r = signal(10_000, 50.0, 0.0);
+        let mut w = Window::new(4001);
+        for batch in r.chunks(100) {
+            w.extend(batch);
+        }
+        assert_eq!(w.len(), 4001);
+        assert_eq!(w.records()[0].seq, 10_000 - 4001);
+        assert_eq!(w.records().last().unwrap().seq, 9999);
+        assert_eq!(w.resets(), 0);
+        let h = w.harmonics().unwrap();
+        assert_eq!(h.cycles, 10);
+        assert_content(&h, 0.001);
+        assert!((w.vo_mean().unwrap() - 400.0).abs() < 1e-9);
+
+        // A lost batch: the window starts afresh with the records after it.
+        let later: Vec<TickRecord> = signal(300, 50.0, 0.0)
+            .into_iter()
+            .map(|x| TickRecord {
+                seq: x.seq + 10_100,
+                ..x
+            })
+            .collect();
+        w.extend(&later);
+        assert_eq!(w.resets(), 1);
+        assert_eq!(w.len(), 300);
+        assert_eq!(w.records()[0].seq, 10_100);
+        assert_eq!(w.harmonics(), None); // under one cycle
+        w.clear();
+        assert!(w.is_empty());
+        assert_eq!(w.vo_mean(), None);
+    }
+}

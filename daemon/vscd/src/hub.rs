@@ -1,0 +1,451 @@
+//! The non-RT side of a run: a thread ("vscd-hub") with a tokio runtime,
+//! whose threads are kept off the RT core, drains the RT loop's rings every
+//! millisecond and fans what it finds out to
+//! - the summary store (the newest `max_records` ticks and every event);
+//! - zenoh telemetry ([`vsc_telemetry::Publisher`]): sample batches of
+//!   `telemetry.batch_samples`, the state message every `1 / state_hz`
+//!   (v_o and i_p,ref means, %I3 over the last five grid cycles), deadline
+//!   statistics as the RT loop pushes them, and every event (reliable);
+//! - the MCAP recorder ([`vsc_recorder::Recorder`], its own thread).
+//!
+//! The RT loop never waits on any of this: its rings absorb 3.3 s of
+//! records; what the hub cannot keep up with is counted where it is lost
+//! (RT ring full: `records_dropped`; recorder queue full: its `dropped`).
+//! The `params` queryable is answered by [`ParamsService`]: checked by
+//! [`crate::params::ParamsCore`], queued as one [`Command::Apply`].
+
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use ringbuf::HeapCons;
+use ringbuf::HeapProd;
+use ringbuf::traits::{Consumer, Producer};
+use vsc_proto::telemetry::{DeadlineRecord, EventMsg, ParamsReply, StateMsg, TickRecord};
+use vsc_proto::{DaemonState, Faults};
+use vsc_recorder::{Item, RecordSummary, Recorder, RecorderSettings, RunMeta};
+use vsc_telemetry::harmonics::Window;
+use vsc_telemetry::{ParamsHandler, Publisher, PublisherStats, ZenohSettings};
+
+use crate::r#loop::{Event, Record};
+use crate::params::{ParamsCore, command};
+use crate::supervisor::Command;
+
+/// The command ring's producer, shared by the signal path and the params
+/// queryable (both non-RT).
+pub type CommandTx = Arc<Mutex<HeapProd<Command>>>;
+
+/// The `params` queryable's handler: the pure core behind a lock, and the
+/// command ring.
+pub struct ParamsService {
+    core: Mutex<ParamsCore>,
+    commands: CommandTx,
+}
+
+impl ParamsService {
+    /// A service over `core`, queueing to `commands`.
+    pub fn new(core: ParamsCore, commands: CommandTx) -> Self {
+        Self {
+            core: Mutex::new(core),
+            commands,
+        }
+    }
+
+    fn reply(&self, ok: bool, error: Option<String>) -> ParamsReply {
+        let params = self
+            .core
+            .lock()
+            .map(|c| c.params())
+            .unwrap_or_else(|e| e.into_inner().params());
+        ParamsReply { ok, error, params }
+    }
+
+    fn push(&self, c: Command) -> Result<(), String> {
+        let mut q = self
+            .commands
+            .lock()
+            .map_err(|_| "command queue poisoned".to_string())?;
+        q.try_push(c)
+            .map_err(|_| "command queue full; try again".to_string())
+    }
+}
+
+impl ParamsHandler for ParamsService {
+    fn get(&self) -> ParamsReply {
+        self.reply(true, None)
+    }
+
+    fn set(&self, json: &[u8]) -> ParamsReply {
+        let result = {
+            let Ok(mut core) = self.core.lock() else {
+                return self.reply(false, Some("params state poisoned".into()));
+            };
+            core.prepare(json).and_then(|(next, update)| {
+                self.push(Command::Apply(update))?;
+                core.commit(next);
+                Ok(())
+            })
+        };
+        match result {
+            Ok(()) => self.reply(true, None),
+            Err(e) => self.reply(false, Some(e)),
+        }
+    }
+
+    fn command(&self, cmd: &str) -> ParamsReply {
+        match command(cmd).and_then(|c| self.push(c)) {
+            Ok(()) => self.reply(true, None),
+            Err(e) => self.reply(false, Some(e)),
+        }
+    }
+}
+
+/// What the hub publishes and records.
+pub struct HubConfig {
+    /// Rig id (zenoh key, file names).
+    pub rig_id: String,
+    /// zenoh session, when telemetry is on.
+    pub zenoh: Option<ZenohSettings>,
+    /// A zenoh failure ends the start-up (else: a warning, no telemetry).
+    pub zenoh_required: bool,
+    /// MCAP recording, when on.
+    pub record: Option<(RecorderSettings, RunMeta)>,
+    /// Samples per `telemetry/samples` message.
+    pub batch_samples: usize,
+    /// Period of `telemetry/state`.
+    pub state_period: Duration,
+    /// Records of the state window (five grid cycles).
+    pub state_window: usize,
+    /// Sampling period \[s\].
+    pub dt_s: f64,
+    /// Ticks kept for the summary.
+    pub max_records: usize,
+    /// The RT thread's CPU, which the hub's threads avoid.
+    pub rt_cpu: Option<usize>,
+    /// Print each event on stderr.
+    pub print_events: bool,
+}
+
+/// The consumer ends the hub drains.
+pub struct HubRings {
+    /// Tick records.
+    pub records: HeapCons<Record>,
+    /// Transitions.
+    pub events: HeapCons<Event>,
+    /// Deadline statistics.
+    pub deadline: HeapCons<DeadlineRecord>,
+}
+
+/// What the hub leaves behind.
+#[derive(Debug, Default)]
+pub struct HubReport {
+    /// The newest ticks (at most `max_records`).
+    pub records: Vec<Record>,
+    /// Every transition.
+    pub events: Vec<Event>,
+    /// Telemetry counters (None: telemetry off or failed).
+    pub telemetry: Option<PublisherStats>,
+    /// Why telemetry is off although configured.
+    pub telemetry_error: Option<String>,
+    /// The recording (None: off), or why it failed to finish.
+    pub recording: Option<Result<RecordSummary, String>>,
+    /// State messages made.
+    pub states: u64,
+    /// Telemetry messages dropped at the hub's queue to the publisher
+    /// (the network could not keep up; events are never dropped).
+    pub telemetry_dropped: u64,
+}
+
+/// The running hub.
+pub struct Hub {
+    done: Arc<AtomicBool>,
+    thread: std::thread::JoinHandle<HubReport>,
+}
+
+/// Why the hub could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum HubError {
+    /// The tokio runtime or the thread.
+    #[error("hub: {0}")]
+    Runtime(String),
+    /// zenoh, with `telemetry.required = true`.
+    #[error("telemetry (telemetry.required = true): {0}")]
+    Telemetry(String),
+    /// The recorder.
+    #[error("recording: {0}")]
+    Record(String),
+}
+
+/// An event as its JSON payload.
+pub fn event_msg(e: &Event) -> EventMsg {
+    let t = &e.transition;
+    EventMsg {
+        t_ns: e.t_ns,
+        seq: e.seq,
+        from: t.from.label().to_string(),
+        to: t.to.label().to_string(),
+        cause: t.cause.label().to_string(),
+        faults: t.cause.faults().names().map(str::to_string).collect(),
+        latched: t.latched.names().map(str::to_string).collect(),
+    }
+}
+
+/// The state message of a window of records (the newest last; `dt_s` the
+/// sampling period: the records' receive times are the wire's, not the
+/// plant's, under a lockstep emulator). v_o and i_p,ref are means over the
+/// window (five grid cycles once it is full), %I3 over its whole cycles at
+/// the PLL's frequency.
+pub fn state_msg(w: &Window, dt_s: f64) -> Option<StateMsg> {
+    let recs = w.records();
+    let last = recs.last()?;
+    let n = recs.len() as f64;
+    let mean = |f: fn(&TickRecord) -> f64| recs.iter().map(f).sum::<f64>() / n;
+    let f_grid = vsc_telemetry::harmonics::grid_frequency_hz(recs);
+    Some(StateMsg {
+        t_ns: last.t_ns,
+        seq: last.seq,
+        state: DaemonState::from_raw(last.state)
+            .unwrap_or_default()
+            .label()
+            .to_string(),
+        faults: Faults::from_bits_truncate(last.faults)
+            .names()
+            .map(str::to_string)
+            .collect(),
+        vo_mean_v: mean(|r| r.v_o),
+        ip_ref_mean_a: mean(|r| r.ip_ref),
+        i3_percent: vsc_telemetry::harmonics::line_current_harmonics(recs, f_grid, dt_s)
+            .map(|h| h.i3_percent()),
+        v1_v: last.v1,
+        f_hz: last.omega / core::f64::consts::TAU,
+        vo_ref_v: last.vo_ref,
+        q_ref_var: last.q_ref,
+        records: recs.len() as u64,
+    })
+}
+
+impl Hub {
+    /// Starts the hub: opens zenoh and the recorder before returning (so a
+    /// failure is known before the RT loop starts), then drains until
+    /// [`Hub::finish`].
+    pub fn start(
+        cfg: HubConfig,
+        rings: HubRings,
+        params: Arc<dyn ParamsHandler>,
+    ) -> Result<(Hub, Option<String>), HubError> {
+        let recorder = match cfg.record.clone() {
+            Some((s, meta)) => {
+                Some(Recorder::start(s, meta).map_err(|e| HubError::Record(e.to_string()))?)
+            }
+            None => None,
+        };
+        let done = Arc::new(AtomicBool::new(false));
+        let done2 = Arc::clone(&done);
+        let (tx, rx) = std::sync::mpsc::channel::<Result<Option<String>, HubError>>();
+        let thread = std::thread::Builder::new()
+            .name("vscd-hub".into())
+            .spawn(move || hub_thread(cfg, rings, params, recorder, done2, tx))
+            .map_err(|e| HubError::Runtime(e.to_string()))?;
+        let warning = rx
+            .recv_timeout(Duration::from_secs(30))
+            .map_err(|_| HubError::Runtime("the hub did not start within 30 s".into()))??;
+        Ok((Hub { done, thread }, warning))
+    }
+
+    /// Drains what is left, closes zenoh and finishes the MCAP file.
+    pub fn finish(self) -> HubReport {
+        self.done.store(true, Relaxed);
+        self.thread.join().unwrap_or_default()
+    }
+}
+
+fn hub_thread(
+    cfg: HubConfig,
+    rings: HubRings,
+    params: Arc<dyn ParamsHandler>,
+    recorder: Option<Recorder>,
+    done: Arc<AtomicBool>,
+    started: std::sync::mpsc::Sender<Result<Option<String>, HubError>>,
+) -> HubReport {
+    if let Some(cpu) = cfg.rt_cpu {
+        crate::rt::avoid_cpu(cpu);
+    }
+    let rt_cpu = cfg.rt_cpu;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .thread_name("vscd-tokio")
+        .on_thread_start(move || {
+            if let Some(cpu) = rt_cpu {
+                crate::rt::avoid_cpu(cpu);
+            }
+        })
+        .build();
+    let runtime = match runtime {
+        Ok(r) => r,
+        Err(e) => {
+            let _ = started.send(Err(HubError::Runtime(e.to_string())));
+            return HubReport::default();
+        }
+    };
+    runtime.block_on(async move {
+        let mut report = HubReport::default();
+        let mut publisher = None;
+        let mut warning = None;
+        if let Some(z) = &cfg.zenoh {
+            match Publisher::open(z, &cfg.rig_id, params).await {
+                Ok(p) => publisher = Some(p),
+                Err(e) if cfg.zenoh_required => {
+                    let _ = started.send(Err(HubError::Telemetry(e.to_string())));
+                    return report;
+                }
+                Err(e) => {
+                    let msg = format!("telemetry off: {e}");
+                    warning = Some(format!("vscd: warning: {msg}"));
+                    report.telemetry_error = Some(msg);
+                }
+            }
+        }
+        let _ = started.send(Ok(warning));
+        // The publisher on a task of its own behind a bounded queue: a slow
+        // link never holds up the drain (or the recorder).
+        let (out, task) = match publisher {
+            Some(p) => {
+                let (tx, rx) = tokio::sync::mpsc::channel::<Out>(PUBLISH_QUEUE);
+                (Some(tx), Some(tokio::spawn(publish(p, rx))))
+            }
+            None => (None, None),
+        };
+        drain(&cfg, rings, out, recorder.as_ref(), &done, &mut report).await;
+        if let Some(t) = task
+            && let Ok(p) = t.await
+        {
+            report.telemetry = Some(p.stats());
+            let _ = p.close().await;
+        }
+        if let Some(r) = recorder {
+            report.recording = Some(r.finish().map_err(|e| e.to_string()));
+        }
+        report
+    })
+}
+
+/// Messages to the publisher task.
+enum Out {
+    Samples(Vec<TickRecord>),
+    State(StateMsg),
+    Deadline(DeadlineRecord),
+    Event(EventMsg),
+}
+
+/// Capacity of the queue to the publisher task (1.3 s of batches at 20 kHz).
+const PUBLISH_QUEUE: usize = 256;
+
+async fn publish(p: Publisher, mut rx: tokio::sync::mpsc::Receiver<Out>) -> Publisher {
+    while let Some(m) = rx.recv().await {
+        // Failures are counted in the publisher's stats.
+        let _ = match m {
+            Out::Samples(b) => p.samples(&b).await,
+            Out::State(s) => p.state(&s).await,
+            Out::Deadline(d) => p.deadline(&d).await,
+            Out::Event(e) => p.event(&e).await,
+        };
+    }
+    p
+}
+
+/// Hands `m` to the publisher task; false when its queue is full.
+fn offer(out: Option<&tokio::sync::mpsc::Sender<Out>>, m: Out) -> bool {
+    out.is_none_or(|tx| tx.try_send(m).is_ok())
+}
+
+async fn drain(
+    cfg: &HubConfig,
+    mut rings: HubRings,
+    out: Option<tokio::sync::mpsc::Sender<Out>>,
+    recorder: Option<&Recorder>,
+    done: &AtomicBool,
+    report: &mut HubReport,
+) {
+    let out = out.as_ref();
+    let mut kept: VecDeque<Record> = VecDeque::with_capacity(cfg.max_records.min(1 << 18));
+    let n = cfg.batch_samples.max(1);
+    let mut batch: Vec<TickRecord> = Vec::with_capacity(n);
+    let mut window = Window::new(cfg.state_window.max(2));
+    let mut tick = tokio::time::interval(Duration::from_millis(1));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut next_state = Instant::now() + cfg.state_period;
+    loop {
+        let finished = done.load(Relaxed);
+        while let Some(r) = rings.records.try_pop() {
+            if kept.len() == cfg.max_records {
+                kept.pop_front();
+            }
+            kept.push_back(r);
+            window.extend(std::slice::from_ref(&r));
+            batch.push(r);
+            if batch.len() == n {
+                flush_batch(&mut batch, out, recorder, report);
+            }
+        }
+        while let Some(e) = rings.events.try_pop() {
+            if cfg.print_events {
+                eprintln!("{}", crate::session::event_line(&e));
+            }
+            let msg = event_msg(&e);
+            if let Some(r) = recorder {
+                // Events are rare and must not be lost: wait for room.
+                r.send_blocking(Item::Event(msg.clone()));
+            }
+            if let Some(tx) = out {
+                // Never dropped: wait for room.
+                let _ = tx.send(Out::Event(msg)).await;
+            }
+            report.events.push(e);
+        }
+        while let Some(d) = rings.deadline.try_pop() {
+            if let Some(r) = recorder {
+                r.send(Item::Deadline(d));
+            }
+            if !offer(out, Out::Deadline(d)) {
+                report.telemetry_dropped += 1;
+            }
+        }
+        if Instant::now() >= next_state {
+            next_state += cfg.state_period;
+            if let Some(m) = state_msg(&window, cfg.dt_s) {
+                report.states += 1;
+                if let Some(r) = recorder {
+                    r.send(Item::State(m.clone()));
+                }
+                if !offer(out, Out::State(m)) {
+                    report.telemetry_dropped += 1;
+                }
+            }
+        }
+        if finished {
+            if !batch.is_empty() {
+                flush_batch(&mut batch, out, recorder, report);
+            }
+            break;
+        }
+        tick.tick().await;
+    }
+    report.records = Vec::from(kept);
+}
+
+fn flush_batch(
+    batch: &mut Vec<TickRecord>,
+    out: Option<&tokio::sync::mpsc::Sender<Out>>,
+    recorder: Option<&Recorder>,
+    report: &mut HubReport,
+) {
+    if let Some(r) = recorder {
+        r.send(Item::Ticks(batch.clone()));
+    }
+    let full = std::mem::replace(batch, Vec::with_capacity(batch.capacity()));
+    if !offer(out, Out::Samples(full)) {
+        report.telemetry_dropped += 1;
+    }
+}

@@ -1,0 +1,291 @@
+//! The remote parameters (the pure core behind the `vsc/<rig>/params`
+//! queryable): what a `get` answers, and how a `set` request is parsed,
+//! checked against `[remote]` and turned into one complete
+//! [`ParamUpdate`] for the RT loop.
+//!
+//! Rules:
+//! - a set is refused unless `remote.allow_set = true`;
+//! - a request is all or nothing: one bad key (unknown, wrong type, out of
+//!   its `[remote]` bound, or a design the procedure cannot make) refuses
+//!   the whole request and changes nothing;
+//! - the DC-bus controller is redesigned (section 4's procedure, from the
+//!   phase margin and the %I3 target, for the new Vo_ref) whenever Vo_ref,
+//!   the scheme or a target changes: the plant gain `V1 / (2 Vo_ref Co)`
+//!   depends on Vo_ref, so the old gains would no longer give the target;
+//! - an accepted set is answered with the new values at once; the loop
+//!   applies them at its next voltage-loop tick, and Vo_ref slews to the new
+//!   setpoint at `supervisor.ramp_v_per_s`.
+
+use vsc_config::daemon::DaemonFile;
+use vsc_config::telemetry::RemoteParams;
+use vsc_control::analysis;
+use vsc_control::design::{self, Bandwidth, DcBusDesign, DcBusPlant, DesignSpec, Margin, Scheme};
+use vsc_proto::telemetry::{Params, ParamsRequest};
+
+use crate::supervisor::{Command, ParamUpdate};
+
+/// The parameters in force and the bounds of changes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParamsCore {
+    remote: RemoteParams,
+    plant: DcBusPlant,
+    vo_ref_v: f64,
+    q_ref_var: f64,
+    i3_percent: f64,
+    design: DcBusDesign,
+}
+
+fn scheme_name(s: Scheme) -> &'static str {
+    match s {
+        Scheme::Conventional => "conventional",
+        Scheme::Improved => "improved",
+    }
+}
+
+impl ParamsCore {
+    /// The parameters of a validated daemon configuration.
+    pub fn new(file: &DaemonFile) -> Self {
+        let design = file.rig.design;
+        Self {
+            remote: file.remote,
+            plant: design.plant,
+            vo_ref_v: file.rig.controller.vo_ref_v,
+            q_ref_var: file.rig.controller.q_ref_var,
+            i3_percent: analysis::i3_percent(&design).unwrap_or(f64::NAN),
+            design,
+        }
+    }
+
+    /// The parameters as the `params` queryable reports them.
+    pub fn params(&self) -> Params {
+        Params {
+            vo_ref_v: self.vo_ref_v,
+            q_ref_var: self.q_ref_var,
+            scheme: scheme_name(self.design.scheme).to_string(),
+            target_i3_percent: self.i3_percent,
+            phase_margin_deg: self.design.phase_margin_deg,
+            kp: self.design.kp,
+            ti_s: self.design.ti,
+            tf_s: self.design.tf,
+            f_n_hz: self.design.natural_freq_hz(),
+            set_allowed: self.remote.allow_set,
+        }
+    }
+
+    /// The design in force.
+    pub fn design(&self) -> &DcBusDesign {
+        &self.design
+    }
+
+    /// Checks a set request (the raw JSON payload); on success returns the
+    /// parameters after it and the update for the loop. `self` is not
+    /// changed: commit with [`ParamsCore::commit`] once the update is queued.
+    pub fn prepare(&self, json: &[u8]) -> Result<(ParamsCore, ParamUpdate), String> {
+        if !self.remote.allow_set {
+            return Err(
+                "remote set commands are disabled on this rig (remote.allow_set = false)".into(),
+            );
+        }
+        let req: ParamsRequest = serde_json::from_slice(json).map_err(|e| {
+            format!(
+                "bad request: {e}; accepted keys: vo_ref_v, q_ref_var (numbers), scheme (\"conventional\" | \"improved\"), target_i3_percent, phase_margin_deg (numbers)"
+            )
+        })?;
+        self.check(&req)
+    }
+
+    fn check(&self, req: &ParamsRequest) -> Result<(ParamsCore, ParamUpdate), String> {
+        let r = &self.remote;
+        let bound = |key: &str, v: f64, lo: f64, hi: f64| -> Result<f64, String> {
+            if v.is_finite() && (lo..=hi).contains(&v) {
+                Ok(v)
+            } else {
+                Err(format!(
+                    "{key} = {v} refused: accepted {lo} ..= {hi} (the rig's [remote] bounds)"
+                ))
+            }
+        };
+        let mut next = self.clone();
+        if let Some(v) = req.vo_ref_v {
+            next.vo_ref_v = bound("vo_ref_v", v, r.vo_ref_min_v, r.vo_ref_max_v)?;
+        }
+        if let Some(q) = req.q_ref_var {
+            next.q_ref_var = bound("q_ref_var", q, -r.q_ref_max_var, r.q_ref_max_var)?;
+        }
+        let mut scheme = self.design.scheme;
+        if let Some(s) = &req.scheme {
+            scheme = match s.as_str() {
+                "conventional" => Scheme::Conventional,
+                "improved" => Scheme::Improved,
+                other => {
+                    return Err(format!(
+                        "scheme = {other:?} refused: accepted \"conventional\" or \"improved\""
+                    ));
+                }
+            };
+            if scheme != self.design.scheme && !r.allow_scheme_change {
+                return Err(format!(
+                    "scheme = {s:?} refused: scheme changes are disabled (remote.allow_scheme_change = false)"
+                ));
+            }
+        }
+        if let Some(i3) = req.target_i3_percent {
+            next.i3_percent = bound(
+                "target_i3_percent",
+                i3,
+                r.target_i3_min_percent,
+                r.target_i3_max_percent,
+            )?;
+        }
+        let mut pm = self.design.phase_margin_deg;
+        if let Some(p) = req.phase_margin_deg {
+            pm = bound(
+                "phase_margin_deg",
+                p,
+                r.phase_margin_min_deg,
+                r.phase_margin_max_deg,
+            )?;
+        }
+        let redesign = next.vo_ref_v != self.vo_ref_v
+            || scheme != self.design.scheme
+            || next.i3_percent != self.i3_percent
+            || pm != self.design.phase_margin_deg;
+        let mut new_design = None;
+        if redesign {
+            let spec = DesignSpec {
+                scheme,
+                margin: Margin::PhaseMarginDeg(pm),
+                bandwidth: Bandwidth::TargetI3Percent(next.i3_percent),
+                plant: DcBusPlant {
+                    vo_ref: next.vo_ref_v,
+                    ..self.plant
+                },
+            };
+            let d = design::design(&spec).map_err(|e| format!("design refused: {e}"))?;
+            vsc_control::dc_bus::validate_design(&d).map_err(|e| format!("design refused: {e}"))?;
+            next.design = d;
+            new_design = Some(d);
+        }
+        let update = ParamUpdate {
+            vo_setpoint: next.vo_ref_v,
+            q_ref_var: next.q_ref_var,
+            design: new_design,
+        };
+        Ok((next, update))
+    }
+
+    /// Makes `next` (from [`ParamsCore::prepare`]) the parameters in force.
+    pub fn commit(&mut self, next: ParamsCore) {
+        *self = next;
+    }
+}
+
+/// A remote command by name: `reset-fault` or `stop`.
+pub fn command(name: &str) -> Result<Command, String> {
+    match name {
+        "reset-fault" => Ok(Command::ResetFault),
+        "stop" => Ok(Command::Stop),
+        other => Err(format!(
+            "cmd = {other:?} refused: accepted \"reset-fault\" or \"stop\""
+        )),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn core(allow: bool) -> ParamsCore {
+        let text = format!(
+            "[control]\nscheme = \"improved\"\nphase_margin_deg = 45\ntarget_i3_percent = 2\n[remote]\nallow_set = {allow}\n"
+        );
+        let f = vsc_config::daemon::parse_daemon_str(&text, "t").expect("valid");
+        ParamsCore::new(&f)
+    }
+
+    #[test]
+    fn get_reports_the_configured_design() {
+        let p = core(false).params();
+        assert_eq!((p.vo_ref_v, p.q_ref_var), (400.0, 0.0));
+        assert_eq!(p.scheme, "improved");
+        assert!((p.target_i3_percent - 2.0).abs() < 1e-6, "{p:?}");
+        assert!((p.phase_margin_deg - 45.0).abs() < 1e-9);
+        // Example 2 of the paper: f_n = 12.92 Hz for 2 % I3 at 45 deg.
+        assert!((12.91..=12.94).contains(&p.f_n_hz), "{}", p.f_n_hz);
+        assert!(!p.set_allowed);
+    }
+
+    #[test]
+    fn a_set_is_refused_unless_allowed() {
+        let c = core(false);
+        let e = c.prepare(br#"{"vo_ref_v": 410}"#).unwrap_err();
+        assert!(e.contains("remote.allow_set"), "{e}");
+    }
+
+    #[test]
+    fn out_of_bounds_and_wrong_types_are_refused_whole() {
+        let c = core(true);
+        let e = c
+            .prepare(br#"{"q_ref_var": 500, "vo_ref_v": 470}"#)
+            .unwrap_err();
+        assert!(
+            e.contains("vo_ref_v = 470") && e.contains("360 ..= 440"),
+            "{e}"
+        );
+        let e = c.prepare(br#"{"vo_ref_v": "high"}"#).unwrap_err();
+        assert!(e.contains("bad request") && e.contains("vo_ref_v"), "{e}");
+        let e = c.prepare(br#"{"kp": 1}"#).unwrap_err();
+        assert!(e.contains("unknown field") && e.contains("kp"), "{e}");
+        let e = c.prepare(br#"{"scheme": "fuzzy"}"#).unwrap_err();
+        assert!(e.contains("\"fuzzy\""), "{e}");
+        let e = c.prepare(br#"{"target_i3_percent": 9}"#).unwrap_err();
+        assert!(
+            e.contains("target_i3_percent = 9") && e.contains("0.5 ..= 5"),
+            "{e}"
+        );
+        let e = c.prepare(br#"{"q_ref_var": 1e9}"#).unwrap_err();
+        assert!(
+            e.contains("q_ref_var") && e.contains("-2000 ..= 2000"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_new_setpoint_redesigns_for_the_same_target() {
+        let c = core(true);
+        let (next, u) = c.prepare(br#"{"vo_ref_v": 420}"#).expect("accepted");
+        assert_eq!(u.vo_setpoint, 420.0);
+        let d = u.design.expect("redesigned for the new Vo_ref");
+        assert_eq!(d.plant.vo_ref, 420.0);
+        // Same %I3 target, same bandwidth shape; the plant gain changed, so Kp did.
+        let i3 = analysis::i3_percent(&d).unwrap();
+        assert!((i3 - 2.0).abs() < 1e-6, "{i3}");
+        assert!((d.kp / c.design().kp - 420.0 / 400.0).abs() < 1e-6);
+        assert_eq!(next.params().vo_ref_v, 420.0);
+        // Q alone does not redesign.
+        let (_, u) = c.prepare(br#"{"q_ref_var": 1000}"#).unwrap();
+        assert_eq!((u.q_ref_var, u.design), (1000.0, None));
+    }
+
+    #[test]
+    fn switching_to_conventional_gives_the_papers_example_1() {
+        let c = core(true);
+        let (next, u) = c.prepare(br#"{"scheme": "conventional"}"#).unwrap();
+        let d = u.design.unwrap();
+        assert_eq!(d.scheme, Scheme::Conventional);
+        // Conventional, 45 deg, 2 % I3: f_n 4.74-4.76 Hz (Table 2).
+        assert!(
+            (4.74..=4.76).contains(&d.natural_freq_hz()),
+            "{}",
+            d.natural_freq_hz()
+        );
+        assert_eq!(next.params().scheme, "conventional");
+    }
+
+    #[test]
+    fn commands_by_name() {
+        assert_eq!(command("reset-fault"), Ok(Command::ResetFault));
+        assert_eq!(command("stop"), Ok(Command::Stop));
+        assert!(command("reboot").unwrap_err().contains("\"reboot\""));
+    }
+}

@@ -1,0 +1,323 @@
+//! Telemetry records and payloads: what the RT loop hands to the non-RT side
+//! (fixed-size `Copy` records, pushed into SPSC rings) and what goes out on
+//! zenoh and into MCAP files (the payloads, serde for the JSON ones, a
+//! binary layout for sample batches in [`batch`]).
+//!
+//! Key expressions, under `vsc/<rig-id>/`:
+//!
+//! | key | payload | rate |
+//! |---|---|---|
+//! | `telemetry/samples` | [`batch`] binary, `application/octet-stream;vsc.samples.v1` | batches of `telemetry.batch_samples` (100: 200 msg/s at 20 kHz) |
+//! | `telemetry/state` | [`StateMsg`] JSON, `application/json;vsc.state.v1` | `telemetry.state_hz` (10 Hz) |
+//! | `deadline` | [`DeadlineRecord`] JSON, `application/json;vsc.deadline.v1` | `telemetry.deadline_hz` (2 Hz) |
+//! | `events` | [`EventMsg`] JSON, `application/json;vsc.event.v1` | each transition, reliable, never dropped |
+//! | `params` | queryable: [`ParamsReply`] JSON | on query |
+//!
+//! Nothing here does I/O.
+
+pub mod batch;
+
+use serde::{Deserialize, Serialize};
+
+use crate::{DaemonState, Faults};
+
+/// Key-expression prefix of every rig.
+pub const PREFIX: &str = "vsc";
+
+/// The topics under `vsc/<rig-id>/`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Topic {
+    /// `telemetry/samples`.
+    Samples,
+    /// `telemetry/state`.
+    State,
+    /// `deadline`.
+    Deadline,
+    /// `events`.
+    Events,
+    /// `params` (queryable).
+    Params,
+}
+
+impl Topic {
+    /// The key suffix after `vsc/<rig-id>/`.
+    pub const fn suffix(self) -> &'static str {
+        match self {
+            Topic::Samples => "telemetry/samples",
+            Topic::State => "telemetry/state",
+            Topic::Deadline => "deadline",
+            Topic::Events => "events",
+            Topic::Params => "params",
+        }
+    }
+
+    /// The encoding schema name (zenoh Encoding's schema part).
+    pub const fn schema(self) -> &'static str {
+        match self {
+            Topic::Samples => "vsc.samples.v1",
+            Topic::State => "vsc.state.v1",
+            Topic::Deadline => "vsc.deadline.v1",
+            Topic::Events => "vsc.event.v1",
+            Topic::Params => "vsc.params.v1",
+        }
+    }
+
+    /// `vsc/<rig>/<suffix>`; `rig = "*"` for every rig.
+    pub fn key(self, rig: &str) -> String {
+        format!("{PREFIX}/{rig}/{}", self.suffix())
+    }
+
+    /// The rig id of a key `vsc/<rig>/<suffix>` of this topic.
+    pub fn rig_of(self, key: &str) -> Option<&str> {
+        let rest = key.strip_prefix(PREFIX)?.strip_prefix('/')?;
+        let rig = rest.strip_suffix(self.suffix())?.strip_suffix('/')?;
+        (!rig.is_empty() && !rig.contains('/')).then_some(rig)
+    }
+}
+
+/// One control tick, RT -> non-RT (fixed size, `Copy`): the samples at full
+/// rate and the controller's internals.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TickRecord {
+    /// Sample sequence number (from the alive counter deltas; 0 = first sample).
+    pub seq: u64,
+    /// Receive time of the sample \[ns, CLOCK_MONOTONIC\].
+    pub t_ns: u64,
+    /// Grid voltage \[V\].
+    pub v_s: f64,
+    /// Line current \[A\].
+    pub i_s: f64,
+    /// Bus voltage \[V\].
+    pub v_o: f64,
+    /// Active current reference i_p,ref \[A\].
+    pub ip_ref: f64,
+    /// Reactive current reference i_q,ref \[A\].
+    pub iq_ref: f64,
+    /// PLL phase \[rad\].
+    pub theta: f64,
+    /// PLL frequency \[rad/s\].
+    pub omega: f64,
+    /// PLL fundamental amplitude V1 \[V\].
+    pub v1: f64,
+    /// Modulation index sent (duty, -1..1; 0 with PWM off).
+    pub m: f64,
+    /// DC-bus reference in use \[V\].
+    pub vo_ref: f64,
+    /// Reactive power reference in use \[var\].
+    pub q_ref: f64,
+    /// Latched faults (bits of [`Faults`]).
+    pub faults: u16,
+    /// Daemon state (wire value of [`DaemonState`]).
+    pub state: u8,
+    /// PWM enabled in the Duty sent.
+    pub pwm: bool,
+}
+
+impl TickRecord {
+    /// The state.
+    pub fn daemon_state(&self) -> DaemonState {
+        DaemonState::from_raw(self.state).unwrap_or_default()
+    }
+}
+
+/// Deadline statistics of the RT loop, pushed by the RT thread every
+/// `1 / telemetry.deadline_hz` (cumulative since start; percentiles from the
+/// monitor's 1 us histograms). Also the `deadline` JSON payload.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DeadlineRecord {
+    /// When \[ns, CLOCK_MONOTONIC\].
+    pub t_ns: u64,
+    /// Ticks run.
+    pub ticks: u64,
+    /// Wake latency p50 / p99 / max \[ns\] (base group).
+    pub wake_p50_ns: u64,
+    /// Wake latency p99 \[ns\].
+    pub wake_p99_ns: u64,
+    /// Wake latency max \[ns\].
+    pub wake_max_ns: u64,
+    /// Execution time p50 \[ns\].
+    pub exec_p50_ns: u64,
+    /// Execution time p99 \[ns\].
+    pub exec_p99_ns: u64,
+    /// Execution time max \[ns\].
+    pub exec_max_ns: u64,
+    /// Response (sample received -> duty sent) p99 \[ns\].
+    pub response_p99_ns: u64,
+    /// Response max \[ns\].
+    pub response_max_ns: u64,
+    /// Overrunning ticks.
+    pub overruns: u64,
+    /// Missed periods.
+    pub missed_periods: u64,
+    /// Stale samples.
+    pub stale_samples: u64,
+    /// Tick records the RT thread dropped (ring full).
+    pub records_dropped: u64,
+    /// Events the RT thread dropped (ring full).
+    pub events_dropped: u64,
+}
+
+/// A supervisor transition, RT -> non-RT (`Copy`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct EventRecord {
+    /// When \[ns, CLOCK_MONOTONIC\].
+    pub t_ns: u64,
+    /// Sample sequence number at the time.
+    pub seq: u64,
+    /// State left.
+    pub from: DaemonState,
+    /// State entered.
+    pub to: DaemonState,
+    /// Why (a stable label, e.g. `trip`, `reset`, `locked`).
+    pub cause: &'static str,
+    /// The faults that caused it.
+    pub faults: Faults,
+    /// Latched faults after it.
+    pub latched: Faults,
+}
+
+/// The `events` JSON payload.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EventMsg {
+    /// When \[ns, CLOCK_MONOTONIC of the daemon\].
+    pub t_ns: u64,
+    /// Sample sequence number.
+    pub seq: u64,
+    /// State left (label).
+    pub from: String,
+    /// State entered (label).
+    pub to: String,
+    /// Cause label.
+    pub cause: String,
+    /// Names of the causing faults.
+    pub faults: Vec<String>,
+    /// Names of the latched faults.
+    pub latched: Vec<String>,
+}
+
+impl From<&EventRecord> for EventMsg {
+    fn from(e: &EventRecord) -> Self {
+        EventMsg {
+            t_ns: e.t_ns,
+            seq: e.seq,
+            from: e.from.label().to_string(),
+            to: e.to.label().to_string(),
+            cause: e.cause.to_string(),
+            faults: e.faults.names().map(str::to_string).collect(),
+            latched: e.latched.names().map(str::to_string).collect(),
+        }
+    }
+}
+
+/// The `telemetry/state` JSON payload (computed by the non-RT side over the
+/// last `1 / state_hz` of records).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StateMsg {
+    /// Time of the newest record \[ns, CLOCK_MONOTONIC of the daemon\].
+    pub t_ns: u64,
+    /// Newest sample sequence number.
+    pub seq: u64,
+    /// State label.
+    pub state: String,
+    /// Latched fault names.
+    pub faults: Vec<String>,
+    /// Mean v_o over the window \[V\].
+    pub vo_mean_v: f64,
+    /// Mean i_p,ref over the window \[A\].
+    pub ip_ref_mean_a: f64,
+    /// %I3 of the line current over the window's whole grid cycles
+    /// (None with fewer than one cycle or no fundamental).
+    pub i3_percent: Option<f64>,
+    /// PLL V1 \[V\].
+    pub v1_v: f64,
+    /// PLL frequency \[Hz\].
+    pub f_hz: f64,
+    /// DC-bus reference in use \[V\].
+    pub vo_ref_v: f64,
+    /// Reactive power reference in use \[var\].
+    pub q_ref_var: f64,
+    /// Records in the window.
+    pub records: u64,
+}
+
+/// The remotely visible (and, when allowed, settable) parameters.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Params {
+    /// DC-bus voltage setpoint \[V\] (the supervisor ramps to it).
+    pub vo_ref_v: f64,
+    /// Reactive power setpoint \[var\].
+    pub q_ref_var: f64,
+    /// `conventional` or `improved`.
+    pub scheme: String,
+    /// Design target: %I3 (eq. 19) the bandwidth is chosen for.
+    pub target_i3_percent: f64,
+    /// Design target: phase margin \[deg\].
+    pub phase_margin_deg: f64,
+    /// The gains in use: Kp \[A/V\].
+    pub kp: f64,
+    /// Ti \[s\].
+    pub ti_s: f64,
+    /// Tf \[s\] (0 for the conventional scheme).
+    pub tf_s: f64,
+    /// Natural frequency f_n \[Hz\].
+    pub f_n_hz: f64,
+    /// Remote set commands are enabled (`remote.allow_set`).
+    pub set_allowed: bool,
+}
+
+/// A set request (`vsc/<rig>/params?set`, JSON payload): every field
+/// optional; all-or-nothing.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParamsRequest {
+    /// New DC-bus setpoint \[V\].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vo_ref_v: Option<f64>,
+    /// New reactive power setpoint \[var\].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub q_ref_var: Option<f64>,
+    /// New scheme.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scheme: Option<String>,
+    /// New %I3 target.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target_i3_percent: Option<f64>,
+    /// New phase margin target \[deg\].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub phase_margin_deg: Option<f64>,
+}
+
+/// The answer of the `params` queryable: the parameters after the request
+/// (unchanged when refused) and, when refused, why.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ParamsReply {
+    /// The request was accepted (a get always is).
+    pub ok: bool,
+    /// Why it was refused (names the key, the value and the accepted range).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// The parameters now.
+    pub params: Params,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_round_trip() {
+        for t in [
+            Topic::Samples,
+            Topic::State,
+            Topic::Deadline,
+            Topic::Events,
+            Topic::Params,
+        ] {
+            let k = t.key("rig-7");
+            assert!(k.starts_with("vsc/rig-7/"));
+            assert_eq!(t.rig_of(&k), Some("rig-7"));
+            assert_eq!(t.rig_of("vsc/a/b/telemetry/samples"), None);
+        }
+        assert_eq!(Topic::State.rig_of("vsc/r1/telemetry/samples"), None);
+    }
+}

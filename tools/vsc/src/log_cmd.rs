@@ -1,0 +1,336 @@
+//! `vsc log FILE.mcap...`: the summary of a recorded run (one file, or the
+//! rotated files of one run in order): duration, messages per channel, the
+//! rig and configuration, the events and faults, v_o min/max/mean, the
+//! DC-bus deviation of the half-grid-cycle average of v_o from vo_ref and
+//! the settling after it, and the line-current harmonics of the last second
+//! in Running state. `--json` prints it as JSON; `--csv` exports the
+//! samples, `--plot` draws v_o, i_s and i_p,ref; `--recover OUT.mcap`
+//! rewrites a killed recording (no footer) into a finished file first and
+//! summarises that.
+
+mod analysis;
+mod export;
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use vsc_recorder::{RunData, read_run, recover};
+
+use analysis::{LogSummary, Merged};
+
+/// Arguments.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// MCAP file(s) of a run (several: its rotated files, in order).
+    #[arg(required = true, value_name = "FILE.mcap")]
+    pub files: Vec<PathBuf>,
+    /// Print the summary as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Export every sample to this CSV file.
+    #[arg(long, value_name = "OUT.csv")]
+    pub csv: Option<PathBuf>,
+    /// Plot v_o, i_s and i_p,ref over time into this SVG file.
+    #[arg(long, value_name = "OUT.svg")]
+    pub plot: Option<PathBuf>,
+    /// Recover a killed recording (FILE has no footer) into OUT.mcap, then
+    /// summarise OUT.mcap.
+    #[arg(long, value_name = "OUT.mcap")]
+    pub recover: Option<PathBuf>,
+}
+
+/// Runs the subcommand.
+pub fn run(args: Args) -> Result<()> {
+    let mut files = args.files.clone();
+    let mut recovered = None;
+    if let Some(out) = &args.recover {
+        anyhow::ensure!(
+            files.len() == 1,
+            "--recover takes one input file ({} given)",
+            files.len()
+        );
+        let rep = recover(&files[0], out).context("--recover")?;
+        if !args.json {
+            println!(
+                "recovered {} -> {}: {} messages ({} samples), input {}{}",
+                files[0].display(),
+                out.display(),
+                rep.messages.total(),
+                rep.messages.samples,
+                if rep.truncated {
+                    "truncated"
+                } else {
+                    "complete"
+                },
+                rep.problem
+                    .as_deref()
+                    .map(|p| format!(" (stopped at: {p})"))
+                    .unwrap_or_default()
+            );
+        }
+        recovered = Some(rep);
+        files = vec![out.clone()];
+    }
+    let runs: Vec<RunData> = files
+        .iter()
+        .map(|f| read_run(f).map_err(anyhow::Error::from))
+        .collect::<Result<_>>()?;
+    let merged = Merged {
+        ticks: runs.iter().flat_map(|r| r.ticks.iter().copied()).collect(),
+    };
+    let mut s = analysis::summarise(&runs, &merged);
+    s.recovered = recovered;
+    let window = s
+        .dc_bus
+        .map(|d| {
+            (d.window_s * s.sample_rate_hz.unwrap_or(20_000.0))
+                .round()
+                .max(1.0) as usize
+        })
+        .unwrap_or(200);
+    if let Some(csv) = &args.csv {
+        export::write_csv(csv, &merged.ticks, window)?;
+    }
+    if let Some(svg) = &args.plot {
+        let title = s
+            .rig_id
+            .clone()
+            .unwrap_or_else(|| files[0].display().to_string());
+        export::write_plot(svg, &title, &merged.ticks, window)?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&s)?);
+    } else {
+        print!("{}", text(&s));
+        for p in [&args.csv, &args.plot].into_iter().flatten() {
+            println!("wrote {}", p.display());
+        }
+    }
+    Ok(())
+}
+
+fn opt(v: Option<f64>, unit: &str) -> String {
+    v.map_or_else(|| "-".into(), |x| format!("{x:.3} {unit}"))
+}
+
+/// The human-readable summary.
+fn text(s: &LogSummary) -> String {
+    use std::fmt::Write;
+    let mut o = String::new();
+    for f in &s.files {
+        let _ = writeln!(
+            o,
+            "file {} ({:.1} MB, {})",
+            f.path,
+            f.bytes as f64 / 1e6,
+            if f.complete {
+                "complete".to_string()
+            } else {
+                format!(
+                    "NOT finished: {}; recover with `vsc log {} --recover OUT.mcap`",
+                    f.problem.as_deref().unwrap_or("no footer"),
+                    f.path
+                )
+            }
+        );
+    }
+    let _ = writeln!(
+        o,
+        "rig {}, config {}",
+        s.rig_id.as_deref().unwrap_or("?"),
+        s.config_name.as_deref().unwrap_or("?")
+    );
+    if !s.gains.is_empty() {
+        let g: Vec<String> = s.gains.iter().map(|(k, v)| format!("{k}={v}")).collect();
+        let _ = writeln!(o, "gains {}", g.join(" "));
+    }
+    let _ = writeln!(
+        o,
+        "duration {:.3} s (samples {:.3} s at {}, {} missing)",
+        s.duration_s,
+        s.samples_span_s,
+        opt(s.sample_rate_hz, "Hz"),
+        s.missing_samples
+    );
+    let m: Vec<String> = s.messages.iter().map(|(k, v)| format!("{k} {v}")).collect();
+    let _ = writeln!(o, "messages {}", m.join(", "));
+    let _ = writeln!(o, "events ({}):", s.events.len());
+    for e in &s.events {
+        let mut line = format!("  {:>9.3} s  {} -> {} ({})", e.t_s, e.from, e.to, e.cause);
+        if !e.faults.is_empty() {
+            line += &format!(" faults: {}", e.faults.join(","));
+        }
+        if !e.latched.is_empty() {
+            line += &format!(" latched: {}", e.latched.join(","));
+        }
+        let _ = writeln!(o, "{line}");
+    }
+    let _ = writeln!(
+        o,
+        "faults seen: {}",
+        if s.faults.is_empty() {
+            "none".to_string()
+        } else {
+            s.faults.join(", ")
+        }
+    );
+    if let Some(v) = s.v_o {
+        let _ = writeln!(
+            o,
+            "v_o min {:.2} V, max {:.2} V, mean {:.2} V",
+            v.min_v, v.max_v, v.mean_v
+        );
+    }
+    match s.dc_bus {
+        Some(d) => {
+            let _ = writeln!(
+                o,
+                "DC bus ({:.1} ms average, Running): largest deviation {:.3} V ({:+.3} V) at {:.4} s from vo_ref {:.1} V; settling to +-0.5 %: {}",
+                d.window_s * 1e3,
+                d.deviation_v,
+                d.extreme_v,
+                d.at_s,
+                d.vo_ref_v,
+                d.settling_s
+                    .map_or_else(|| "not settled by the end".into(), |x| format!("{x:.4} s"))
+            );
+        }
+        None => {
+            let _ = writeln!(o, "DC bus: no Running interval");
+        }
+    }
+    match s.harmonics {
+        Some(h) => {
+            let _ = writeln!(
+                o,
+                "line current, last {:.3} s of Running ({} cycles at {:.2} Hz, I1 {:.3} A peak): %I3 {:.3} %I5 {:.3} %I7 {:.3} %I9 {:.3} THD {:.3} %",
+                h.window_s,
+                h.cycles,
+                h.f_grid_hz,
+                h.i1_peak_a,
+                h.i3_percent,
+                h.i5_percent,
+                h.i7_percent,
+                h.i9_percent,
+                h.thd_percent
+            );
+        }
+        None => {
+            let _ = writeln!(o, "line current: no whole grid cycle in Running state");
+        }
+    }
+    o
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use vsc_recorder::synthetic;
+    use vsc_recorder::{Compression, Item, Recorder, RecorderSettings};
+
+    fn record(dir: &std::path::Path) -> PathBuf {
+        let _ = std::fs::remove_dir_all(dir);
+        let s = RecorderSettings {
+            dir: dir.into(),
+            prefix: "rig-3".into(),
+            max_file_bytes: 0,
+            max_file_s: 0.0,
+            compression: Compression::Zstd,
+            flush_s: 1.0,
+        };
+        let rec = Recorder::start(s, synthetic::meta("rig-3")).unwrap();
+        for e in synthetic::events(true) {
+            assert!(rec.send_blocking(Item::Event(e)));
+        }
+        for k in 0..400 {
+            assert!(rec.send_blocking(Item::Ticks(synthetic::ticks(k * 100, k * 100 + 100))));
+        }
+        rec.finish().unwrap().files.remove(0)
+    }
+
+    #[test]
+    fn summary_of_a_synthetic_run() {
+        let dir = std::env::temp_dir().join(format!("vsc-log-test-{}", std::process::id()));
+        let f = record(&dir);
+        let run = read_run(&f).unwrap();
+        let merged = Merged {
+            ticks: run.ticks.clone(),
+        };
+        let s = analysis::summarise(std::slice::from_ref(&run), &merged);
+        assert_eq!(s.messages["/samples"], 40_000);
+        assert_eq!(s.messages["/events"], 5);
+        assert_eq!(s.rig_id.as_deref(), Some("rig-3"));
+        assert_eq!(s.config_name.as_deref(), Some("example2"));
+        assert!((s.sample_rate_hz.unwrap() - 20_000.0).abs() < 1e-6);
+        assert_eq!(s.missing_samples, 0);
+        assert_eq!(s.faults, vec!["overcurrent".to_string()]);
+        assert!((s.events[3].t_s - 1.5).abs() < 1e-9);
+        let v = s.v_o.unwrap();
+        assert!(v.max_v > 402.0 && v.max_v <= 402.5, "{v:?}");
+        // The synthetic step: -6 V x (ramp over 20 ms) x exp(-t / 30 ms)
+        // from 0.8 s; its 10 ms trailing mean (computed independently with
+        // a direct sum) bottoms at -2.883574 V at 0.8243 s and stays inside
+        // +-2 V from 0.83810 s on: settling 13.8 ms after the peak. The
+        // 100 Hz ripple averages out over the window.
+        let d = s.dc_bus.unwrap();
+        assert!((d.window_s - 0.01).abs() < 1e-9);
+        assert!((d.extreme_v + 2.883_574).abs() < 1e-5, "{d:?}");
+        assert!((d.at_s - 0.8243).abs() < 1e-9, "{d:?}");
+        assert!((d.settling_s.unwrap() - 0.0138).abs() < 1e-9, "{d:?}");
+        // i_s: fundamental 5.9 A with a 3 % third harmonic.
+        let h = s.harmonics.unwrap();
+        assert_eq!(h.cycles, 50);
+        assert!((h.i3_percent - 3.0).abs() < 1e-6, "{h:?}");
+        assert!(h.i5_percent < 1e-6 && h.i9_percent < 1e-6);
+        assert!((h.thd_percent - 3.0).abs() < 1e-6);
+        assert!((h.i1_peak_a - 5.9).abs() < 1e-9);
+        let txt = text(&s);
+        assert!(txt.contains("%I3 3.000"), "{txt}");
+        assert!(txt.contains("running -> fault (trip)"), "{txt}");
+
+        // CSV and plot.
+        let csv = dir.join("out.csv");
+        let svg = dir.join("out.svg");
+        run_args(&f, &csv, &svg);
+        let text = std::fs::read_to_string(&csv).unwrap();
+        assert_eq!(text.lines().count(), 40_001);
+        assert!(std::fs::read_to_string(&svg).unwrap().contains("<svg"));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    fn run_args(f: &std::path::Path, csv: &std::path::Path, svg: &std::path::Path) {
+        run(Args {
+            files: vec![f.into()],
+            json: true,
+            csv: Some(csv.into()),
+            plot: Some(svg.into()),
+            recover: None,
+        })
+        .unwrap();
+    }
+
+    #[test]
+    fn missing_and_garbled_files_are_clear_errors() {
+        let dir = std::env::temp_dir().join(format!("vsc-log-bad-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let bad = dir.join("bad.mcap");
+        std::fs::write(&bad, b"garbage").unwrap();
+        let e = |p: &std::path::Path| {
+            format!(
+                "{:#}",
+                run(Args {
+                    files: vec![p.into()],
+                    json: false,
+                    csv: None,
+                    plot: None,
+                    recover: None,
+                })
+                .unwrap_err()
+            )
+        };
+        assert!(e(&bad).contains("is not an MCAP file"), "{}", e(&bad));
+        let missing = dir.join("nope.mcap");
+        assert!(e(&missing).contains("No such file"), "{}", e(&missing));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
