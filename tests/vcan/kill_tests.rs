@@ -136,7 +136,9 @@ fn start_vscd(dir: &Path, cfg: &Path) -> Proc {
             .arg("--interface")
             .arg(iface())
             .arg(cfg)
-            .arg("-q"),
+            .arg("-q")
+            // CAN behaviour only: no zenoh threads in the TCG guest.
+            .arg("--no-telemetry"),
         dir,
     );
     // Its socket is bound once it has reported its RT set-up.

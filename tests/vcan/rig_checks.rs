@@ -71,7 +71,10 @@ fn rows() -> Vec<Row> {
 
 fn settings() -> vscd::config::Settings {
     let p = env_path("VSC_CHECK_CONFIG");
-    vscd::config::load(Some(&p)).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+    let mut s = vscd::config::load(Some(&p)).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    // CAN behaviour only: no zenoh threads in the TCG guest.
+    s.file.telemetry.enabled = false;
+    s
 }
 
 /// The counters `vsc-emu` printed at exit (`vsc-emu: periods N samples N ...`)

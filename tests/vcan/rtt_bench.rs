@@ -441,6 +441,7 @@ fn run(o: &Opts) -> Result<String, BenchError> {
         cmd.args(["--interface", &iface, "--timing", "sample", "--priority"])
             .arg(o.priority.to_string())
             .arg("-q")
+            .arg("--no-telemetry")
             .stdin(Stdio::null())
             .stdout(Stdio::piped());
         let mut daemon = Peer::spawn("vscd", cmd)?;

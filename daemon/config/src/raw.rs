@@ -62,7 +62,8 @@ pub struct RawTelemetry {
     pub required: Option<bool>,
     /// zenoh mode: "peer" (default), "client" or "router".
     pub mode: Option<String>,
-    /// Endpoints to listen on (default \["tcp/127.0.0.1:7447"\]).
+    /// Endpoints to listen on (default \["tcp/127.0.0.1:7447"\]; none when
+    /// `zenoh_config` is given: the file's own then apply).
     pub listen: Option<Vec<String>>,
     /// Endpoints to connect to (default none).
     pub connect: Option<Vec<String>>,
@@ -106,7 +107,7 @@ pub struct RawRemote {
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawRecord {
-    /// Record (default false; `vscd --record DIR` turns it on).
+    /// Record (default false; `vscd --mcap DIR` turns it on).
     pub enabled: Option<bool>,
     /// Output folder (default "runs").
     pub dir: Option<String>,

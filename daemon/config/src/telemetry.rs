@@ -176,7 +176,8 @@ pub fn telemetry_params(t: &RawTelemetry) -> Result<TelemetryParams, ConfigError
         }
     };
     let remote = t.allow_non_loopback.unwrap_or(false);
-    let default_listen: &[&str] = if mode == ZenohMode::Client {
+    // A zenoh file brings its own listen endpoints: no default over them.
+    let default_listen: &[&str] = if mode == ZenohMode::Client || t.zenoh_config.is_some() {
         &[]
     } else {
         &[DEFAULT_LISTEN]
@@ -217,6 +218,26 @@ pub fn telemetry_params(t: &RawTelemetry) -> Result<TelemetryParams, ConfigError
     })
 }
 
+/// A (min, max) pair of keys, each in `lo ..= hi` and min <= max; the
+/// error for a crossed pair names both keys.
+fn bounds(
+    min: (&str, Option<f64>, f64),
+    max: (&str, Option<f64>, f64),
+    lo: f64,
+    hi: f64,
+) -> Result<(f64, f64), ConfigError> {
+    let a = within(min.0, min.1.unwrap_or(min.2), lo, hi)?;
+    let b = within(max.0, max.1.unwrap_or(max.2), lo, hi)?;
+    if a > b {
+        return Err(out_of_range(
+            min.0,
+            a,
+            format!("<= {} = {b} (a crossed pair: {} > {})", max.0, min.0, max.0),
+        ));
+    }
+    Ok((a, b))
+}
+
 /// Validate `[remote]` against the rig: `v1_peak < vo_ref_min_v <= vo_ref
 /// <= vo_ref_max_v < vo_max_v` (the overvoltage trip).
 pub fn remote_params(
@@ -245,28 +266,16 @@ pub fn remote_params(
             format!(">= control.vo_ref_v = {vo_ref} and < protect.vo_max_v = {vo_max_v}"),
         ));
     }
-    let i3_lo = within(
-        "remote.target_i3_min_percent",
-        r.target_i3_min_percent.unwrap_or(0.5),
+    let (i3_lo, i3_hi) = bounds(
+        ("remote.target_i3_min_percent", r.target_i3_min_percent, 0.5),
+        ("remote.target_i3_max_percent", r.target_i3_max_percent, 5.0),
         0.01,
         50.0,
     )?;
-    let i3_hi = within(
-        "remote.target_i3_max_percent",
-        r.target_i3_max_percent.unwrap_or(5.0),
-        i3_lo,
-        50.0,
-    )?;
-    let pm_lo = within(
-        "remote.phase_margin_min_deg",
-        r.phase_margin_min_deg.unwrap_or(30.0),
+    let (pm_lo, pm_hi) = bounds(
+        ("remote.phase_margin_min_deg", r.phase_margin_min_deg, 30.0),
+        ("remote.phase_margin_max_deg", r.phase_margin_max_deg, 75.0),
         1.0,
-        89.0,
-    )?;
-    let pm_hi = within(
-        "remote.phase_margin_max_deg",
-        r.phase_margin_max_deg.unwrap_or(75.0),
-        pm_lo,
         89.0,
     )?;
     Ok(RemoteParams {

@@ -185,10 +185,26 @@ pub fn grid_frequency_hz(records: &[TickRecord]) -> f64 {
     }
 }
 
-/// Sampling period of `records` from their receive times and sequence
-/// numbers: `(t_last - t_first) / (seq_last - seq_first)` \[s\];
-/// [`NOMINAL_DT_S`] with fewer than two records or outside [`DT_RANGE_S`].
+/// Sampling period of `records` \[s\]: from the PLL when it runs (the phase
+/// advance per tick over the frequency, `sum wrap(theta[k+1] - theta[k]) /
+/// sum omega[k]` over consecutive ticks: the controller's own period,
+/// right under a lockstep emulator too, where the receive times are not the
+/// plant's), else from the receive times and sequence numbers, `(t_last -
+/// t_first) / (seq_last - seq_first)`; [`NOMINAL_DT_S`] with fewer than two
+/// records or outside [`DT_RANGE_S`].
 pub fn sample_period_s(records: &[TickRecord]) -> f64 {
+    let ok = |dt: f64| dt.is_finite() && (DT_RANGE_S.0..=DT_RANGE_S.1).contains(&dt);
+    let (mut dth, mut w) = (0.0, 0.0);
+    for p in records.windows(2) {
+        if p[1].seq == p[0].seq + 1 && p[0].omega > 0.0 {
+            let d = (p[1].theta - p[0].theta).rem_euclid(core::f64::consts::TAU);
+            dth += d;
+            w += p[0].omega;
+        }
+    }
+    if w > 0.0 && ok(dth / w) {
+        return dth / w;
+    }
     let (Some(a), Some(b)) = (records.first(), records.last()) else {
         return NOMINAL_DT_S;
     };
@@ -196,11 +212,7 @@ pub fn sample_period_s(records: &[TickRecord]) -> f64 {
         return NOMINAL_DT_S;
     }
     let dt = (b.t_ns - a.t_ns) as f64 * 1e-9 / (b.seq - a.seq) as f64;
-    if (DT_RANGE_S.0..=DT_RANGE_S.1).contains(&dt) {
-        dt
-    } else {
-        NOMINAL_DT_S
-    }
+    if ok(dt) { dt } else { NOMINAL_DT_S }
 }
 
 /// The newest records of one rig, at most `capacity`, with contiguous
@@ -512,5 +524,27 @@ mod tests {
         w.clear();
         assert!(w.is_empty());
         assert_eq!(w.vo_mean(), None);
+    }
+
+    #[test]
+    fn the_sample_period_comes_from_the_pll_when_it_runs() {
+        // Received 30 us apart (a lockstep emulator), taken 50 us apart.
+        let w = TAU * 50.0;
+        let recs: Vec<TickRecord> = (0..400u64)
+            .map(|k| TickRecord {
+                seq: k,
+                t_ns: 30_000 * k,
+                theta: (w * 50e-6 * k as f64).rem_euclid(TAU),
+                omega: w,
+                ..TickRecord::default()
+            })
+            .collect();
+        assert!((sample_period_s(&recs) - 50e-6).abs() < 1e-12);
+        // Without a PLL: the receive times.
+        let bare: Vec<TickRecord> = recs
+            .iter()
+            .map(|r| TickRecord { omega: 0.0, ..*r })
+            .collect();
+        assert!((sample_period_s(&bare) - 30e-6).abs() < 1e-12);
     }
 }

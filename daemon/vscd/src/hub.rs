@@ -94,7 +94,8 @@ impl ParamsHandler for ParamsService {
     }
 
     fn command(&self, cmd: &str) -> ParamsReply {
-        match command(cmd).and_then(|c| self.push(c)) {
+        let allowed = self.core.lock().map(|c| c.set_allowed()).unwrap_or(false);
+        match command(cmd, allowed).and_then(|c| self.push(c)) {
             Ok(()) => self.reply(true, None),
             Err(e) => self.reply(false, Some(e)),
         }

@@ -72,6 +72,11 @@ impl ParamsCore {
         }
     }
 
+    /// Remote changes (sets, reset-fault) are allowed.
+    pub fn set_allowed(&self) -> bool {
+        self.remote.allow_set
+    }
+
     /// The design in force.
     pub fn design(&self) -> &DcBusDesign {
         &self.design
@@ -180,10 +185,16 @@ impl ParamsCore {
     }
 }
 
-/// A remote command by name: `reset-fault` or `stop`.
-pub fn command(name: &str) -> Result<Command, String> {
+/// A remote command by name: `stop` (PWM off for good: a safe action,
+/// always accepted) or `reset-fault` (clears a latched fault: only with
+/// `remote.allow_set = true`, like every other remote change; SIGUSR1 at
+/// the rig always works).
+pub fn command(name: &str, allow_set: bool) -> Result<Command, String> {
     match name {
-        "reset-fault" => Ok(Command::ResetFault),
+        "reset-fault" if allow_set => Ok(Command::ResetFault),
+        "reset-fault" => Err(
+            "cmd = \"reset-fault\" refused: remote resets are disabled on this rig (remote.allow_set = false; SIGUSR1 at the rig resets)".into(),
+        ),
         "stop" => Ok(Command::Stop),
         other => Err(format!(
             "cmd = {other:?} refused: accepted \"reset-fault\" or \"stop\""
@@ -284,8 +295,10 @@ mod tests {
 
     #[test]
     fn commands_by_name() {
-        assert_eq!(command("reset-fault"), Ok(Command::ResetFault));
-        assert_eq!(command("stop"), Ok(Command::Stop));
-        assert!(command("reboot").unwrap_err().contains("\"reboot\""));
+        assert_eq!(command("reset-fault", true), Ok(Command::ResetFault));
+        let e = command("reset-fault", false).unwrap_err();
+        assert!(e.contains("remote.allow_set = false"), "{e}");
+        assert_eq!(command("stop", false), Ok(Command::Stop));
+        assert!(command("reboot", true).unwrap_err().contains("\"reboot\""));
     }
 }

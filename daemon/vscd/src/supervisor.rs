@@ -669,6 +669,43 @@ mod tests {
     }
 
     #[test]
+    fn a_new_setpoint_in_running_is_reached_at_the_ramp_rate_both_ways() {
+        let mut s = running();
+        let apply = |v: f64| {
+            Command::Apply(ParamUpdate {
+                vo_setpoint: v,
+                q_ref_var: 0.0,
+                design: None,
+            })
+        };
+        assert_eq!(s.command(apply(420.0)), None);
+        // 20 V at 1000 V/s = 20 ms = 400 ticks, 0.05 V per tick.
+        let mut k = 0;
+        while s.vo_ref() < 420.0 - 1e-9 {
+            let v = s.on_tick(&healthy(400.0));
+            assert_eq!(v.state, DaemonState::Running);
+            k += 1;
+            assert!(k <= 401, "still at {} V", s.vo_ref());
+        }
+        assert_eq!(k, 400);
+        s.on_tick(&healthy(420.0));
+        assert!((s.vo_ref() - 420.0).abs() < 1e-9);
+        // Down to 380 V: 800 ticks.
+        s.command(apply(380.0));
+        let mut k = 0;
+        while s.vo_ref() > 380.0 + 1e-9 {
+            s.on_tick(&healthy(400.0));
+            k += 1;
+            assert!(k <= 801);
+        }
+        assert_eq!(k, 800);
+        // A nonsense setpoint is ignored.
+        s.command(apply(f64::NAN));
+        s.on_tick(&healthy(380.0));
+        assert!((s.vo_ref() - 380.0).abs() < 1e-9);
+    }
+
+    #[test]
     fn overvoltage_and_overcurrent_trip_on_the_same_tick_and_latch() {
         for (o, f) in [
             (healthy(480.5), Faults::OVERVOLTAGE),

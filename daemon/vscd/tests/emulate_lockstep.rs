@@ -15,6 +15,8 @@ const TABLE3_I3: f64 = 1.96;
 
 fn run() -> (Summary, vsc_emu::EmuStats, u64) {
     let mut settings = vscd::config::load(None).expect("embedded default is valid");
+    // The control path only (telemetry has tests/telemetry.rs).
+    settings.file.telemetry.enabled = false;
     // Deterministic and polite on a shared machine: normal scheduler.
     settings.file.rt.priority = None;
     settings.file.rt.mlockall = false;

@@ -8,7 +8,7 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
 
-use ringbuf::traits::Observer;
+use ringbuf::traits::{Observer, Producer};
 use vsc_bus::LoopbackBus;
 use vsc_config::daemon::Timing;
 use vsc_control::Controller;
@@ -17,6 +17,7 @@ use vsc_emu::{EmuClock, EmuConfig, Emulator};
 use vsc_proto::DaemonState;
 use vscd::r#loop::{Live, Queues, RtLoop};
 use vscd::rt::Clock;
+use vscd::supervisor::{Command, ParamUpdate};
 
 #[global_allocator]
 static GLOBAL: CountingAlloc = CountingAlloc;
@@ -44,11 +45,23 @@ fn allocations_in_20k_ticks(timing: Timing, clock: EmuClock) -> u64 {
     let stop_emu = Arc::clone(&stop);
     let stage = std::thread::spawn(move || emu.run(&mut stage_end, &stop_emu));
 
-    let cfg = vscd::session::loop_config(&settings, Some(5_000_000_000));
+    let mut cfg = vscd::session::loop_config(&settings, Some(5_000_000_000));
+    // Deadline statistics every 2 ms, so the counted stretch pushes many.
+    cfg.deadline_period_ns = 2_000_000;
+    // A parameter update applied inside the counted stretch: example 2
+    // redesigned for 420 V (the design is made here, outside the RT thread).
+    let mut spec = f.rig.design_spec;
+    spec.plant.vo_ref = 420.0;
+    let design = vsc_control::design::design(&spec).expect("design");
+    let update = ParamUpdate {
+        vo_setpoint: 420.0,
+        q_ref_var: 500.0,
+        design: Some(design),
+    };
     let ctl = Controller::new(&f.rig.controller).expect("controller");
     let stop_rt = Arc::clone(&stop);
     let rt = std::thread::spawn(move || {
-        let (queues, taps) = Queues::new(1 << 16, 64, 8);
+        let (queues, mut taps) = Queues::new(1 << 16, 64, 8);
         let live = Arc::new(Live::default());
         let mut l = RtLoop::new(
             daemon_end,
@@ -61,9 +74,18 @@ fn allocations_in_20k_ticks(timing: Timing, clock: EmuClock) -> u64 {
         // Start-up: first receive (registers the thread with the bus), PLL
         // lock and enabling the loops.
         let warm = l.run_ticks(4_000, &stop_rt);
+        taps.commands
+            .try_push(Command::Apply(update))
+            .expect("room");
         let before = allocs_here();
         let ran = l.run_ticks(20_000, &stop_rt);
         let after = allocs_here();
+        // (Compared by gains: the design's unused beta/xi is NaN.)
+        let now = l.controller().params().dc_bus;
+        let applied = (now.kp, now.ti, now.tf, now.plant.vo_ref)
+            == (design.kp, design.ti, design.tf, 420.0)
+            && l.controller().internals().q_ref == 500.0;
+        let deadline_pushed = taps.deadline.occupied_len();
         stop_rt.store(true, Relaxed);
         // The loop (and its bus end) goes back to the caller, so the stage
         // never sees a closed bus while it stops.
@@ -76,9 +98,13 @@ fn allocations_in_20k_ticks(timing: Timing, clock: EmuClock) -> u64 {
             live.state(),
             taps.records.occupied_len(),
             live.faults.load(Relaxed),
+            applied,
+            deadline_pushed,
         )
     });
-    let (l, warm, ran, before, after, state, recorded, faults) = rt.join().expect("RT thread");
+    let (l, warm, ran, before, after, state, recorded, faults, applied, deadline_pushed) =
+        rt.join().expect("RT thread");
+    assert!(deadline_pushed >= 1, "deadline statistics were pushed");
     stop.store(true, Relaxed);
     let stats = stage.join().expect("stage thread").expect("emulator ran");
     drop(l);
@@ -88,6 +114,7 @@ fn allocations_in_20k_ticks(timing: Timing, clock: EmuClock) -> u64 {
         // Deterministic: the PLL locks and the loops run enabled, so the
         // whole Running path (controller, encode, send) was under the counter.
         EmuClock::Lockstep => {
+            assert!(applied, "the parameter update reached the controller");
             assert_eq!(
                 state,
                 DaemonState::Running,

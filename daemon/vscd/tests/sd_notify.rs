@@ -26,8 +26,10 @@ const RUN_S: f64 = 20.0;
 /// Give up on a run after this long.
 const RUN_TIMEOUT: Duration = Duration::from_secs(120);
 /// How much earlier than the daemon sent it this test may see a datagram's
-/// successor: the reader thread's own scheduling delay on a loaded box.
-const READ_JITTER: Duration = Duration::from_millis(20);
+/// successor: the reader thread's own scheduling delay on a loaded box
+/// (20 ms was exceeded once with the whole suite and two builds sharing the
+/// two cores).
+const READ_JITTER: Duration = Duration::from_millis(40);
 
 /// Design example 2 with a fixed run length, no status line, no RT
 /// scheduling or memory locking (polite on a shared machine).
@@ -87,7 +89,7 @@ fn run_daemon(
         .arg("-c")
         .arg(script)
         .arg(env!("CARGO_BIN_EXE_vscd"))
-        .args(["--emulate", "--lockstep", "--quiet"])
+        .args(["--emulate", "--lockstep", "--quiet", "--no-telemetry"])
         .arg(&cfg)
         .env("NOTIFY_SOCKET", notify_socket)
         .env("WATCHDOG_USEC", WATCHDOG_USEC.to_string())

@@ -36,6 +36,8 @@ fn stop_with(sig: Signal, tag: &str) {
         .arg("--emulate")
         .arg("--lockstep")
         .arg("-q")
+        // Both signal tests run at once: not both on zenoh's 7447.
+        .arg("--no-telemetry")
         .arg(config(tag))
         .arg("--record")
         .arg(&csv)

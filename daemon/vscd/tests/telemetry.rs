@@ -11,8 +11,10 @@
 //! - the `params` queryable answers; refused sets (out of bounds, wrong
 //!   type, unknown key) change nothing; an accepted Vo_ref reaches the loop
 //!   (the state messages report it and v_o follows);
-//! - the MCAP file of the run reads back with every channel, its schema and
-//!   message counts equal to what the daemon published;
+//! - the MCAP file of the run, stopped by SIGTERM, is finished (summary and
+//!   footer) and reads back with every channel, its schema, message counts
+//!   equal to what the daemon published, the gains as metadata and the
+//!   configuration file attached;
 //! - a daemon killed with SIGKILL leaves an MCAP file from which
 //!   `vsc_recorder::recover` gets back all but the last ~1 s.
 
@@ -193,7 +195,7 @@ async fn telemetry_params_and_the_mcap_file_of_a_run() {
     let _one = SERIAL.lock().await;
     let port = free_port();
     let rig = "tele-run";
-    let cfg = config("run", rig, port, 20.0);
+    let cfg = config("run", rig, port, 600.0);
     let (mcap, err) = (
         tmp("vscd-telemetry-run-mcap"),
         tmp("vscd-telemetry-run.err"),
@@ -259,14 +261,32 @@ async fn telemetry_params_and_the_mcap_file_of_a_run() {
     i3.sort_by(f64::total_cmp);
     let i3_median = i3[i3.len() / 2];
     assert!((1.7..=2.3).contains(&i3_median), "%I3 median {i3_median}");
-    // The rest of the run.
-    while let Ok(Some(m)) = tokio::time::timeout(Duration::from_secs(3), feed.recv()).await {
+    // On until the subscriber has >= 11 s of samples and 3 s since the set
+    // (lockstep runs at 25-90 kHz here, as the machine allows), then
+    // SIGTERM: the clean stop finishes the MCAP file.
+    let t_set_wall = Instant::now();
+    while got.span_s() < 11.0 || t_set_wall.elapsed() < Duration::from_secs(3) {
+        match tokio::time::timeout(Duration::from_secs(3), feed.recv()).await {
+            Ok(Some(m)) => got.take(m),
+            _ => panic!(
+                "the feed stopped: {}",
+                std::fs::read_to_string(&err).unwrap_or_default()
+            ),
+        }
+        assert!(t0.elapsed() < Duration::from_secs(120), "too slow");
+    }
+    kill(child.pid(), Signal::SIGTERM).expect("signal our own child");
+    while let Ok(Some(m)) = tokio::time::timeout(Duration::from_secs(2), feed.recv()).await {
         got.take(m);
     }
     let out = child.wait();
     let stdout = String::from_utf8_lossy(&out.stdout).to_string();
     let stderr = std::fs::read_to_string(&err).unwrap_or_default();
     assert_eq!(out.status.code(), Some(0), "{stdout}\n{stderr}");
+    assert!(
+        stdout.contains("stopped early by SIGINT/SIGTERM"),
+        "{stdout}"
+    );
 
     // >= 99.9 % of the batches over >= 10 s.
     let (n, lost) = (got.spans.len() as u64, got.lost());
@@ -318,6 +338,17 @@ async fn telemetry_params_and_the_mcap_file_of_a_run() {
         .collect();
     assert_eq!(files.len(), 1, "{files:?}");
     let run = vsc_recorder::read_run(&files[0]).expect("a finished MCAP file");
+    assert!(
+        run.complete,
+        "summary and footer written at the end: {:?}",
+        run.problem
+    );
+    // The computed gains as metadata (the design at start: 400 V).
+    let gains = &run.metadata["vsc.gains"];
+    let kp: f64 = gains["kp_a_per_v"].parse().expect("Kp");
+    assert!((kp - p0.params.kp).abs() < 1e-12, "{gains:?}");
+    assert_eq!(gains["scheme"], "improved");
+    assert_eq!(run.metadata["vsc.run"]["rig_id"], rig);
     let samples = figure_after(&stdout, "messages (");
     assert_eq!(run.ticks.len() as u64, samples, "{stdout}");
     assert_eq!(
@@ -334,10 +365,12 @@ async fn telemetry_params_and_the_mcap_file_of_a_run() {
         assert_eq!(ch.message_encoding, "json", "{ch:?}");
     }
     assert!(run.events.len() >= 4, "{:?}", run.events);
+    // 10 Hz over the run (at least the subscriber's 11 s), 10 % slack.
     assert!(
-        run.states.len() as f64 >= 10.0 * 12.0,
-        "{} states",
-        run.states.len()
+        run.states.len() as f64 >= 9.0 * got.span_s(),
+        "{} states over {:.1} s",
+        run.states.len(),
+        got.span_s()
     );
     let cfg_text = std::fs::read_to_string(&cfg).unwrap();
     assert!(

@@ -626,7 +626,7 @@ fail() {
 /// set-up (its socket is bound then), so it sees the stage's first sample.
 fn start_vscd(vscd: &Path, timing: &str, stage_sequence: bool) -> String {
     format!(
-        r#"{vscd} --interface "$VSC_VCAN_IF" "$cfg" --timing {timing} {seq} 	--record "$d/record.csv" --json "$d/summary.json" -q >"$d/vscd.out" 2>"$d/vscd.err" &
+        r#"{vscd} --interface "$VSC_VCAN_IF" "$cfg" --timing {timing} {seq} 	--record "$d/record.csv" --json "$d/summary.json" -q --no-telemetry >"$d/vscd.out" 2>"$d/vscd.err" &
 vpid=$!
 n=0
 while [ ! -s "$d/vscd.err" ]; do
