@@ -1,6 +1,6 @@
 //! The non-RT side of a run: a thread ("vscd-hub") with a tokio runtime,
 //! whose threads are kept off the RT core, drains the RT loop's rings every
-//! millisecond and fans what it finds out to
+//! 250 us and fans what it finds out to
 //! - the summary store (the newest `max_records` ticks and every event);
 //! - zenoh telemetry ([`vsc_telemetry::Publisher`]): sample batches of
 //!   `telemetry.batch_samples`, the state message every `1 / state_hz`
@@ -340,8 +340,16 @@ enum Out {
     Event(EventMsg),
 }
 
-/// Capacity of the queue to the publisher task (1.3 s of batches at 20 kHz).
-const PUBLISH_QUEUE: usize = 256;
+/// Capacity of the queue to the publisher task: 32 batches, 160 ms at
+/// 20 kHz. Live telemetry that is later than that is dropped (counted), not
+/// delivered seconds late after a stall; the recorder is the lossless path.
+const PUBLISH_QUEUE: usize = 32;
+
+/// Period of the drain \[us\]. tokio's timer has 1 ms resolution, which
+/// alone put 1.1 ms into the p99 of sample -> subscriber; the drain runs on
+/// the hub's own thread (in `block_on`, not on a runtime worker), so it
+/// sleeps with the OS timer instead: 4 wake-ups per ms, a few us each.
+pub const DRAIN_PERIOD_US: u64 = 250;
 
 async fn publish(p: Publisher, mut rx: tokio::sync::mpsc::Receiver<Out>) -> Publisher {
     while let Some(m) = rx.recv().await {
@@ -374,8 +382,6 @@ async fn drain(
     let n = cfg.batch_samples.max(1);
     let mut batch: Vec<TickRecord> = Vec::with_capacity(n);
     let mut window = Window::new(cfg.state_window.max(2));
-    let mut tick = tokio::time::interval(Duration::from_millis(1));
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut next_state = Instant::now() + cfg.state_period;
     loop {
         let finished = done.load(Relaxed);
@@ -431,7 +437,9 @@ async fn drain(
             }
             break;
         }
-        tick.tick().await;
+        // The hub thread's own sleep (see DRAIN_PERIOD_US): the publisher
+        // task and zenoh run on the runtime's worker threads meanwhile.
+        std::thread::sleep(Duration::from_micros(DRAIN_PERIOD_US));
     }
     report.records = Vec::from(kept);
 }

@@ -2,7 +2,7 @@
 //! seen from outside over zenoh on 127.0.0.1. Lockstep, because a
 //! real-time emulated stage sharing a loaded 2-core machine with the daemon
 //! trips the overcurrent protection whenever the daemon is stalled for a
-//! millisecond (the stage holds the duty); lockstep runs at 25-35 kHz here,
+//! millisecond (the stage holds the duty); lockstep runs at 25-100 kHz here,
 //! faster than the rig's 20 kHz. (The real-time 20 kHz pace itself is
 //! tested on the publisher in `daemon/telemetry/tests/samples_at_20khz.rs`.)
 //! - a subscriber receives >= 99.9 % of the sample batches over >= 10 s
@@ -262,7 +262,7 @@ async fn telemetry_params_and_the_mcap_file_of_a_run() {
     let i3_median = i3[i3.len() / 2];
     assert!((1.7..=2.3).contains(&i3_median), "%I3 median {i3_median}");
     // On until the subscriber has >= 11 s of samples and 3 s since the set
-    // (lockstep runs at 25-90 kHz here, as the machine allows), then
+    // (lockstep runs at 25-100 kHz here, as the machine allows), then
     // SIGTERM: the clean stop finishes the MCAP file.
     let t_set_wall = Instant::now();
     while got.span_s() < 11.0 || t_set_wall.elapsed() < Duration::from_secs(3) {

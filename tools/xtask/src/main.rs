@@ -94,6 +94,21 @@ fn test() -> Result<()> {
     ]);
     run("clippy", c)?;
     units::verify(&workspace_root())?;
+    // The lab-config test (daemon/telemetry/tests/lab_config.rs) makes its
+    // throwaway TLS certificates with the openssl CLI.
+    if std::process::Command::new("openssl")
+        .arg("version")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_err()
+    {
+        apt::install(
+            "openssl",
+            "the lab TLS test makes its certificates with the openssl CLI",
+            &workspace_root().join("target/xtask-apt.log"),
+        )?;
+    }
     let mut c = cargo();
     c.args(["test", "--workspace"]);
     run("tests", c)?;
