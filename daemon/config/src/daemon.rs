@@ -16,7 +16,7 @@ use crate::raw::{RawBus, RawDaemon, RawFile, RawProtect, RawRt, RawSupervisor};
 use crate::telemetry::{
     RecordParams, RemoteParams, TelemetryParams, record_params, remote_params, telemetry_params,
 };
-use crate::validate::{ConfigError, Rig, validate_rig};
+use crate::validate::{ConfigError, Rig, out_of_range, validate_rig, within};
 
 /// Highest CAN id base that leaves room for the highest message offset
 /// (0x20, EmuCommand) in the 11-bit id space; vsc-proto's `CanBase::new`
@@ -167,22 +167,6 @@ pub struct DaemonFile {
     pub remote: RemoteParams,
     /// `[record]`.
     pub record: RecordParams,
-}
-
-fn out_of_range(key: &str, value: impl ToString, range: impl Into<String>) -> ConfigError {
-    ConfigError::OutOfRange {
-        key: key.to_string(),
-        value: value.to_string(),
-        range: range.into(),
-    }
-}
-
-fn within(key: &str, v: f64, lo: f64, hi: f64) -> Result<f64, ConfigError> {
-    if v.is_finite() && (lo..=hi).contains(&v) {
-        Ok(v)
-    } else {
-        Err(out_of_range(key, v, format!("{lo} ..= {hi}")))
-    }
 }
 
 /// Read and validate a daemon configuration file.

@@ -10,7 +10,7 @@
 use std::path::PathBuf;
 
 use crate::raw::{RawRecord, RawRemote, RawTelemetry};
-use crate::validate::ConfigError;
+use crate::validate::{ConfigError, out_of_range, within};
 
 /// zenoh session mode.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -98,22 +98,6 @@ pub struct RecordParams {
     pub compression: RecordCompression,
     /// Longest time between flushes \[s\].
     pub flush_s: f64,
-}
-
-fn out_of_range(key: &str, value: impl ToString, range: impl Into<String>) -> ConfigError {
-    ConfigError::OutOfRange {
-        key: key.to_string(),
-        value: value.to_string(),
-        range: range.into(),
-    }
-}
-
-fn within(key: &str, v: f64, lo: f64, hi: f64) -> Result<f64, ConfigError> {
-    if v.is_finite() && (lo..=hi).contains(&v) {
-        Ok(v)
-    } else {
-        Err(out_of_range(key, v, format!("{lo} ..= {hi}")))
-    }
 }
 
 /// The host of an endpoint `proto/host:port[?..|#..]`, brackets removed.

@@ -64,7 +64,9 @@ pub enum ConfigError {
     Plant(#[from] PlantError),
 }
 
-fn out_of_range(
+/// The error for `key = value` outside `range` (shared by every table's
+/// validation).
+pub(crate) fn out_of_range(
     key: impl Into<String>,
     value: impl ToString,
     range: impl Into<String>,
@@ -198,7 +200,8 @@ fn positive(key: &str, v: f64) -> Result<f64, ConfigError> {
     }
 }
 
-fn within(key: &str, v: f64, lo: f64, hi: f64) -> Result<f64, ConfigError> {
+/// `v` if finite and in `lo ..= hi`, else the error naming `key`.
+pub(crate) fn within(key: &str, v: f64, lo: f64, hi: f64) -> Result<f64, ConfigError> {
     if v.is_finite() && (lo..=hi).contains(&v) {
         Ok(v)
     } else {

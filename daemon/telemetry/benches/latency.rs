@@ -9,45 +9,13 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use vsc_proto::telemetry::{Params, ParamsReply, StateMsg, TickRecord};
-use vsc_telemetry::{Client, Incoming, Mode, ParamsHandler, Publisher, ZenohSettings};
+use vsc_proto::telemetry::{StateMsg, TickRecord};
+use vsc_telemetry::{Client, Incoming, Mode, Publisher, ZenohSettings};
 
 const PERIOD_NS: u64 = 50_000;
 const BATCH: usize = 100;
 const SECONDS: u64 = 5;
 const RECORDS: u64 = SECONDS * 1_000_000_000 / PERIOD_NS;
-
-struct Fixed;
-
-impl ParamsHandler for Fixed {
-    fn get(&self) -> ParamsReply {
-        ParamsReply {
-            ok: true,
-            error: None,
-            params: Params {
-                vo_ref_v: 400.0,
-                q_ref_var: 0.0,
-                scheme: "improved".into(),
-                target_i3_percent: 1.0,
-                phase_margin_deg: 45.0,
-                kp: 0.0865,
-                ti_s: 0.0406,
-                tf_s: 0.0035,
-                f_n_hz: 6.4,
-                set_allowed: false,
-            },
-        }
-    }
-    fn set(&self, _: &[u8]) -> ParamsReply {
-        let mut r = self.get();
-        r.ok = false;
-        r.error = Some("remote set disabled".into());
-        r
-    }
-    fn command(&self, _: &str) -> ParamsReply {
-        self.get()
-    }
-}
 
 fn quantile(sorted: &[u64], q: f64) -> u64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize]
@@ -66,7 +34,7 @@ async fn run() {
         config_file: None,
     };
     let publisher = Arc::new(
-        Publisher::open(&ps, "bench", Arc::new(Fixed))
+        Publisher::open(&ps, "bench", Arc::new(vsc_telemetry::fixtures::FixedParams))
             .await
             .unwrap(),
     );

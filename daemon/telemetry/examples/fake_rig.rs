@@ -84,18 +84,7 @@ async fn main() -> Result<(), Box<dyn std::error::Error>> {
         config_file: None,
     };
     let stop = vsc_telemetry::shutdown::termination_flag()?;
-    let handler = Arc::new(Handler(Mutex::new(Params {
-        vo_ref_v: 400.0,
-        q_ref_var: 0.0,
-        scheme: "improved".into(),
-        target_i3_percent: 1.0,
-        phase_margin_deg: 45.0,
-        kp: 0.0865,
-        ti_s: 0.0406,
-        tf_s: 0.0035,
-        f_n_hz: 6.4,
-        set_allowed: true,
-    })));
+    let handler = Arc::new(Handler(Mutex::new(vsc_telemetry::fixtures::params(true))));
     let p = Publisher::open(&settings, &rig, handler.clone()).await?;
     println!("fake rig {rig}: {mode} on {ep}");
     p.event(&EventMsg {

@@ -232,18 +232,7 @@ mod tests {
 
     #[test]
     fn human_output_is_one_line_per_parameter() {
-        let p = Params {
-            vo_ref_v: 400.0,
-            q_ref_var: 0.0,
-            scheme: "improved".into(),
-            target_i3_percent: 1.0,
-            phase_margin_deg: 45.0,
-            kp: 0.0865,
-            ti_s: 0.0406,
-            tf_s: 0.0035,
-            f_n_hz: 6.4,
-            set_allowed: true,
-        };
+        let p = vsc_telemetry::fixtures::params(true);
         let h = human(&p);
         assert_eq!(h.lines().count(), 10);
         assert!(h.lines().next().unwrap().starts_with("vo_ref_v"));

@@ -11,38 +11,8 @@ use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use vsc_proto::telemetry::{DeadlineRecord, EventMsg, Params, ParamsReply, TickRecord};
-use vsc_telemetry::{Mode, ParamsHandler, Publisher, Router, ZenohSettings};
-
-/// A params handler that answers every request with fixed parameters.
-struct Fixed;
-
-impl ParamsHandler for Fixed {
-    fn get(&self) -> ParamsReply {
-        ParamsReply {
-            ok: true,
-            error: None,
-            params: Params {
-                vo_ref_v: 400.0,
-                q_ref_var: 0.0,
-                scheme: "improved".into(),
-                target_i3_percent: 1.0,
-                phase_margin_deg: 45.0,
-                kp: 0.0865,
-                ti_s: 0.0406,
-                tf_s: 0.0035,
-                f_n_hz: 6.4,
-                set_allowed: false,
-            },
-        }
-    }
-    fn set(&self, _json: &[u8]) -> ParamsReply {
-        self.get()
-    }
-    fn command(&self, _cmd: &str) -> ParamsReply {
-        self.get()
-    }
-}
+use vsc_proto::telemetry::{DeadlineRecord, EventMsg, TickRecord};
+use vsc_telemetry::{Mode, Publisher, Router, ZenohSettings};
 
 fn free_endpoint() -> String {
     let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
@@ -92,8 +62,12 @@ fn mon_json_summarises_two_rigs() {
             connect: vec![ep.clone()],
             config_file: None,
         };
-        let a = Publisher::open(&s, "rig-a", Arc::new(Fixed)).await.unwrap();
-        let b = Publisher::open(&s, "rig-b", Arc::new(Fixed)).await.unwrap();
+        let a = Publisher::open(&s, "rig-a", Arc::new(vsc_telemetry::fixtures::FixedParams))
+            .await
+            .unwrap();
+        let b = Publisher::open(&s, "rig-b", Arc::new(vsc_telemetry::fixtures::FixedParams))
+            .await
+            .unwrap();
         (router, a, b)
     });
 

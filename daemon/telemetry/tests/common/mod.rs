@@ -19,18 +19,7 @@ pub fn free_endpoint() -> String {
 
 /// The parameters the fake rig starts with.
 pub fn initial_params() -> Params {
-    Params {
-        vo_ref_v: 400.0,
-        q_ref_var: 0.0,
-        scheme: "improved".into(),
-        target_i3_percent: 1.0,
-        phase_margin_deg: 45.0,
-        kp: 0.0865,
-        ti_s: 0.0406,
-        tf_s: 0.0035,
-        f_n_hz: 6.4,
-        set_allowed: true,
-    }
+    vsc_telemetry::fixtures::params(true)
 }
 
 /// A params handler that accepts `vo_ref_v` in 350..=450 V and refuses
