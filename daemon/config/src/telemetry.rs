@@ -100,9 +100,13 @@ pub struct RecordParams {
     pub flush_s: f64,
 }
 
-/// The host of an endpoint `proto/host:port[?..|#..]`, brackets removed.
+/// The host of an endpoint `proto/host:port[?..|#..]`, brackets removed;
+/// `None` unless `proto` is a transport vscd is built with (tcp, tls).
 fn endpoint_host(ep: &str) -> Option<&str> {
-    let (_, rest) = ep.split_once('/')?;
+    let (proto, rest) = ep.split_once('/')?;
+    if !matches!(proto, "tcp" | "tls") {
+        return None;
+    }
     let rest = rest.split(['?', '#']).next()?;
     let (host, port) = rest.rsplit_once(':')?;
     port.parse::<u16>().ok()?;
@@ -131,7 +135,7 @@ fn endpoints(
             return Err(out_of_range(
                 key,
                 format!("{ep:?}"),
-                "zenoh endpoints \"tcp/HOST:PORT\" (or tls/, udp/)",
+                "zenoh endpoints \"tcp/HOST:PORT\" or \"tls/HOST:PORT\" (the transports built)",
             ));
         };
         if !allow_remote && !is_loopback(host) {
@@ -376,11 +380,14 @@ mod tests {
             };
             assert!(telemetry_params(&raw).is_ok(), "{lo}");
         }
-        let bad = RawTelemetry {
-            listen: Some(vec!["127.0.0.1".into()]),
-            ..Default::default()
-        };
-        assert!(err(telemetry_params(&bad).unwrap_err()).contains("tcp/HOST:PORT"));
+        for bad in ["127.0.0.1", "udp/127.0.0.1:7447", "tcp/127.0.0.1"] {
+            let raw = RawTelemetry {
+                listen: Some(vec![bad.into()]),
+                ..Default::default()
+            };
+            let e = err(telemetry_params(&raw).unwrap_err());
+            assert!(e.contains("tcp/HOST:PORT") && e.contains(bad), "{e}");
+        }
     }
 
     #[test]
