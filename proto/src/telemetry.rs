@@ -19,7 +19,7 @@ pub mod batch;
 
 use serde::{Deserialize, Serialize};
 
-use crate::{DaemonState, Faults};
+use crate::DaemonState;
 
 /// Key-expression prefix of every rig.
 pub const PREFIX: &str = "vsc";
@@ -105,7 +105,7 @@ pub struct TickRecord {
     pub vo_ref: f64,
     /// Reactive power reference in use \[var\].
     pub q_ref: f64,
-    /// Latched faults (bits of [`Faults`]).
+    /// Latched faults (bits of [`Faults`](crate::Faults)).
     pub faults: u16,
     /// Daemon state (wire value of [`DaemonState`]).
     pub state: u8,
@@ -157,26 +157,8 @@ pub struct DeadlineRecord {
     pub events_dropped: u64,
 }
 
-/// A supervisor transition, RT -> non-RT (`Copy`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct EventRecord {
-    /// When \[ns, CLOCK_MONOTONIC\].
-    pub t_ns: u64,
-    /// Sample sequence number at the time.
-    pub seq: u64,
-    /// State left.
-    pub from: DaemonState,
-    /// State entered.
-    pub to: DaemonState,
-    /// Why (a stable label, e.g. `trip`, `reset`, `locked`).
-    pub cause: &'static str,
-    /// The faults that caused it.
-    pub faults: Faults,
-    /// Latched faults after it.
-    pub latched: Faults,
-}
-
-/// The `events` JSON payload.
+/// The `events` JSON payload (vscd's hub makes it from the RT loop's
+/// transition records).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EventMsg {
     /// When \[ns, CLOCK_MONOTONIC of the daemon\].
@@ -193,20 +175,6 @@ pub struct EventMsg {
     pub faults: Vec<String>,
     /// Names of the latched faults.
     pub latched: Vec<String>,
-}
-
-impl From<&EventRecord> for EventMsg {
-    fn from(e: &EventRecord) -> Self {
-        EventMsg {
-            t_ns: e.t_ns,
-            seq: e.seq,
-            from: e.from.label().to_string(),
-            to: e.to.label().to_string(),
-            cause: e.cause.to_string(),
-            faults: e.faults.names().map(str::to_string).collect(),
-            latched: e.latched.names().map(str::to_string).collect(),
-        }
-    }
 }
 
 /// The `telemetry/state` JSON payload (computed by the non-RT side over the

@@ -138,7 +138,8 @@ pub fn loop_config(settings: &Settings, timeout_ns: Option<u64>) -> LoopConfig {
             overrun_limit: f.rt.overrun_limit,
         },
         safe_hold_ns: (f.supervisor.safe_hold_s * 1e9).round() as u64,
-        deadline_period_ns: if f.telemetry.enabled {
+        // Deadline statistics go to zenoh and to the MCAP file.
+        deadline_period_ns: if f.telemetry.enabled || f.record.enabled {
             (1e9 / f.telemetry.deadline_hz).round() as u64
         } else {
             0
