@@ -255,9 +255,11 @@ impl Hub {
     }
 
     /// Drains what is left, closes zenoh and finishes the MCAP file.
-    pub fn finish(self) -> HubReport {
+    pub fn finish(self) -> Result<HubReport, HubError> {
         self.done.store(true, Relaxed);
-        self.thread.join().unwrap_or_default()
+        self.thread
+            .join()
+            .map_err(|_| HubError::Runtime("the hub thread panicked".into()))
     }
 }
 

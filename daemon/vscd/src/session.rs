@@ -278,7 +278,7 @@ pub fn run<B: Bus + 'static>(
     let outcome = rt_thread
         .join()
         .map_err(|_| SessionError::Thread("the RT thread panicked".into()))?;
-    let hub = hub.finish();
+    let hub = hub.finish()?;
     if let Some(crate::r#loop::LoopError::Bus(e)) = outcome.error {
         // The peer leaving at the end of an emulated run is normal.
         if !(e == BusError::Closed && stop.load(Relaxed)) {
