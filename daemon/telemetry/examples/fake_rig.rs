@@ -8,53 +8,12 @@
 //! # peer (default): listens on EP (tcp/127.0.0.1:7447); client: connects to EP
 //! ```
 
+use std::sync::Arc;
 use std::sync::atomic::Ordering;
-use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use vsc_proto::telemetry::{
-    DeadlineRecord, EventMsg, Params, ParamsReply, ParamsRequest, StateMsg, TickRecord,
-};
-use vsc_telemetry::{Mode, ParamsHandler, Publisher, ZenohSettings};
-
-struct Handler(Mutex<Params>);
-
-impl Handler {
-    fn reply(&self, error: Option<String>) -> ParamsReply {
-        ParamsReply {
-            ok: error.is_none(),
-            error,
-            params: self.0.lock().unwrap().clone(),
-        }
-    }
-}
-
-impl ParamsHandler for Handler {
-    fn get(&self) -> ParamsReply {
-        self.reply(None)
-    }
-    fn set(&self, json: &[u8]) -> ParamsReply {
-        let req: ParamsRequest = match serde_json::from_slice(json) {
-            Ok(r) => r,
-            Err(e) => return self.reply(Some(format!("invalid set request: {e}"))),
-        };
-        if let Some(v) = req.vo_ref_v {
-            if !(350.0..=450.0).contains(&v) {
-                return self.reply(Some(format!(
-                    "vo_ref_v = {v} V is outside the accepted range 350..=450 V"
-                )));
-            }
-            self.0.lock().unwrap().vo_ref_v = v;
-        }
-        self.reply(None)
-    }
-    fn command(&self, cmd: &str) -> ParamsReply {
-        match cmd {
-            "reset-fault" | "stop" => self.reply(None),
-            _ => self.reply(Some(format!("unknown command {cmd:?}"))),
-        }
-    }
-}
+use vsc_proto::telemetry::{DeadlineRecord, EventMsg, StateMsg, TickRecord};
+use vsc_telemetry::{Mode, Publisher, ZenohSettings};
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -84,7 +43,7 @@ async fn main() -> Result<(), Box<dyn std::error::Error>> {
         config_file: None,
     };
     let stop = vsc_telemetry::shutdown::termination_flag()?;
-    let handler = Arc::new(Handler(Mutex::new(vsc_telemetry::fixtures::params(true))));
+    let handler = Arc::new(vsc_telemetry::fixtures::FakeRig::new());
     let p = Publisher::open(&settings, &rig, handler.clone()).await?;
     println!("fake rig {rig}: {mode} on {ep}");
     p.event(&EventMsg {
@@ -102,7 +61,7 @@ async fn main() -> Result<(), Box<dyn std::error::Error>> {
     while !stop.load(Ordering::Relaxed) {
         tick.tick().await;
         n += 1;
-        let vo_ref = handler.0.lock().unwrap().vo_ref_v;
+        let vo_ref = handler.params.lock().unwrap().vo_ref_v;
         let batch: Vec<TickRecord> = (0..100)
             .map(|i| {
                 let t = (seq + i) as f64 / 20_000.0;

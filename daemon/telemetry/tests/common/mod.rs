@@ -4,10 +4,7 @@
 
 #![allow(dead_code)]
 
-use std::sync::Mutex;
-
-use vsc_proto::telemetry::{Params, ParamsReply, ParamsRequest, TickRecord};
-use vsc_telemetry::ParamsHandler;
+use vsc_proto::telemetry::{Params, TickRecord};
 
 /// A loopback endpoint on a port that was free a moment ago.
 pub fn free_endpoint() -> String {
@@ -22,76 +19,8 @@ pub fn initial_params() -> Params {
     vsc_telemetry::fixtures::params(true)
 }
 
-/// A params handler that accepts `vo_ref_v` in 350..=450 V and refuses
-/// anything else, all-or-nothing, like the daemon.
-#[derive(Debug)]
-pub struct FakeHandler {
-    /// The parameters now.
-    pub params: Mutex<Params>,
-    /// Commands received.
-    pub commands: Mutex<Vec<String>>,
-}
-
-impl FakeHandler {
-    /// Starts from [`initial_params`].
-    pub fn new() -> Self {
-        FakeHandler {
-            params: Mutex::new(initial_params()),
-            commands: Mutex::new(Vec::new()),
-        }
-    }
-
-    fn reply(&self, error: Option<String>) -> ParamsReply {
-        ParamsReply {
-            ok: error.is_none(),
-            error,
-            params: self.params.lock().unwrap().clone(),
-        }
-    }
-}
-
-impl ParamsHandler for FakeHandler {
-    fn get(&self) -> ParamsReply {
-        self.reply(None)
-    }
-
-    fn set(&self, json: &[u8]) -> ParamsReply {
-        let req: ParamsRequest = match serde_json::from_slice(json) {
-            Ok(r) => r,
-            Err(e) => return self.reply(Some(format!("invalid set request: {e}"))),
-        };
-        if let Some(v) = req.vo_ref_v
-            && !(350.0..=450.0).contains(&v)
-        {
-            return self.reply(Some(format!(
-                "vo_ref_v = {v} V is outside the accepted range 350..=450 V"
-            )));
-        }
-        {
-            let mut p = self.params.lock().unwrap();
-            if let Some(v) = req.vo_ref_v {
-                p.vo_ref_v = v;
-            }
-            if let Some(q) = req.q_ref_var {
-                p.q_ref_var = q;
-            }
-            if let Some(s) = req.scheme {
-                p.scheme = s;
-            }
-        }
-        self.reply(None)
-    }
-
-    fn command(&self, cmd: &str) -> ParamsReply {
-        self.commands.lock().unwrap().push(cmd.to_string());
-        match cmd {
-            "reset-fault" | "stop" => self.reply(None),
-            _ => self.reply(Some(format!(
-                "unknown command {cmd:?} (reset-fault or stop)"
-            ))),
-        }
-    }
-}
+/// The fake rig's params handler (shared with `examples/fake_rig.rs`).
+pub use vsc_telemetry::fixtures::FakeRig as FakeHandler;
 
 /// A synthetic record: every field a function of `seq`, so a receiver can
 /// check it is intact.
