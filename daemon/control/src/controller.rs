@@ -151,7 +151,12 @@ pub struct Controller {
     is_ref: f64,
     m: f64,
     bad_samples: u64,
-    last: Internals,
+    /// Whether the last tick ran the loops (samples finite, loops enabled):
+    /// [`Controller::internals`] reports `u` only then.
+    last_ran: bool,
+    /// `enabled` during the last tick (a later `set_enabled` shows from the
+    /// next tick on).
+    last_enabled: bool,
 }
 
 fn out_of_range(name: &'static str, value: f64, range: &'static str) -> ControlError {
@@ -204,18 +209,14 @@ impl Controller {
             is_ref: 0.0,
             m: 0.0,
             bad_samples: 0,
-            last: Internals {
-                vo_ref: p.vo_ref_v,
-                q_ref: p.q_ref_var,
-                ..Internals::default()
-            },
+            last_ran: false,
+            last_enabled: false,
         })
     }
 
     /// One base-rate tick: samples in, duty for the next period out.
     #[inline]
     pub fn step(&mut self, s: &Samples) -> Duty {
-        let k = self.tick;
         self.tick = self.tick.wrapping_add(1);
         let voltage_tick = self.tick_phase == 0;
         self.tick_phase += 1;
@@ -260,32 +261,18 @@ impl Controller {
             }
             let (sn, cs) = self.pll.sin_cos();
             self.is_ref = self.ip_ref * cs - self.iq_ref * sn;
-            self.m = self.cur.step(self.is_ref, s.i_s, s.v_s, s.v_o);
+            // The samples are finite (`sample_ok`).
+            self.m = self.cur.step_sampled(self.is_ref, s.i_s, s.v_s, s.v_o);
             Duty {
                 m: self.m,
                 enable: true,
             }
         };
 
-        self.last = Internals {
-            tick: k,
-            ip_ref: self.ip_ref,
-            iq_ref: self.iq_ref,
-            is_ref: self.is_ref,
-            theta: self.pll.theta(),
-            omega: self.pll.omega(),
-            v1: self.pll.v1(),
-            locked: self.pll.locked(),
-            u: if sample_ok && self.enabled {
-                self.cur.u()
-            } else {
-                0.0
-            },
-            m: duty.m,
-            enabled: self.enabled,
-            vo_ref: self.vo_ref,
-            q_ref: self.q_ref,
-        };
+        // The snapshot is assembled on demand from these and the state the
+        // tick left ([`Controller::internals`]), not copied every tick.
+        self.last_ran = sample_ok && self.enabled;
+        self.last_enabled = self.enabled;
         duty
     }
 
@@ -349,10 +336,32 @@ impl Controller {
         }
     }
 
-    /// The signals after the last tick.
+    /// The signals after the last tick (before the first: the references
+    /// and zeros).
     #[inline]
     pub fn internals(&self) -> Internals {
-        self.last
+        if self.tick == 0 {
+            return Internals {
+                vo_ref: self.vo_ref,
+                q_ref: self.q_ref,
+                ..Internals::default()
+            };
+        }
+        Internals {
+            tick: self.tick - 1,
+            ip_ref: self.ip_ref,
+            iq_ref: self.iq_ref,
+            is_ref: self.is_ref,
+            theta: self.pll.theta(),
+            omega: self.pll.omega(),
+            v1: self.pll.v1(),
+            locked: self.pll.locked(),
+            u: if self.last_ran { self.cur.u() } else { 0.0 },
+            m: self.m,
+            enabled: self.last_enabled,
+            vo_ref: self.vo_ref,
+            q_ref: self.q_ref,
+        }
     }
 
     /// The parameters (with the DC-bus design currently applied).
@@ -583,6 +592,41 @@ mod tests {
         let st = ctl.internals();
         assert!(st.locked && st.enabled);
         assert_eq!(st.tick, 2000 + 30_000 - 1);
+    }
+
+    #[test]
+    fn internals_describe_the_last_tick() {
+        let mut ctl = Controller::new(&params(0.0)).unwrap();
+        let st = ctl.internals();
+        assert_eq!(st.tick, 0);
+        assert_eq!((st.vo_ref, st.q_ref), (VO, 0.0));
+        assert!(!st.enabled && !st.locked);
+        assert_eq!((st.omega, st.theta, st.u, st.m), (0.0, 0.0, 0.0, 0.0));
+        let s = Samples {
+            v_s: V1,
+            i_s: 1.0,
+            v_o: VO,
+        };
+        for _ in 0..3 {
+            ctl.step(&s);
+        }
+        let st = ctl.internals();
+        assert_eq!(st.tick, 2);
+        assert!((st.omega / TAU - 50.0).abs() < 1e-9, "{}", st.omega);
+        // Enabling shows from the next tick on, which then runs the loops.
+        ctl.set_enabled(true);
+        assert!(!ctl.internals().enabled);
+        let d = ctl.step(&s);
+        let st = ctl.internals();
+        assert!(st.enabled && d.enable);
+        assert_eq!(st.tick, 3);
+        assert_eq!(st.m, d.m);
+        assert!(st.u != 0.0 && st.u == ctl.current_loop().u());
+        // A bad sample: no duty, and no bridge voltage reported for it.
+        let d = ctl.step(&Samples { v_s: f64::NAN, ..s });
+        let st = ctl.internals();
+        assert!(!d.enable && st.enabled);
+        assert_eq!((st.u, st.m, st.tick), (0.0, 0.0, 4));
     }
 
     #[test]

@@ -200,7 +200,21 @@ impl CurrentLoop {
     /// \[V\] in; modulation index for the next period out.
     #[inline]
     pub fn step(&mut self, i_ref: f64, i_s: f64, v_s: f64, v_o: f64) -> f64 {
-        if !(i_ref.is_finite() && i_s.is_finite() && v_s.is_finite() && v_o.is_finite()) {
+        if !(i_s.is_finite() && v_s.is_finite() && v_o.is_finite()) {
+            self.u = 0.0;
+            self.m = 0.0;
+            return 0.0;
+        }
+        self.step_sampled(i_ref, i_s, v_s, v_o)
+    }
+
+    /// [`Self::step`] for samples `i_s`, `v_s`, `v_o` the caller has already
+    /// found finite (the controller checks them once per tick); a non-finite
+    /// `i_ref` is still refused the same way.
+    #[inline]
+    pub(crate) fn step_sampled(&mut self, i_ref: f64, i_s: f64, v_s: f64, v_o: f64) -> f64 {
+        debug_assert!(i_s.is_finite() && v_s.is_finite() && v_o.is_finite());
+        if !i_ref.is_finite() {
             self.u = 0.0;
             self.m = 0.0;
             return 0.0;

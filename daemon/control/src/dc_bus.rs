@@ -208,6 +208,11 @@ fn lpf_tf(d: &DcBusDesign) -> f64 {
 /// so the converter behaves as a capacitor and delivers reactive power to the
 /// grid (the paper's "capacitive 1,000 var"). Non-finite inputs give 0.
 pub fn iq_ref(q_ref: f64, v1: f64, v1_floor: f64, limit: f64) -> f64 {
+    if q_ref == 0.0 {
+        // 2 (+-0) / V1 is +-0 whatever V1 (floored > 0): the common case
+        // without the division.
+        return q_ref;
+    }
     let floor = if v1_floor.is_finite() && v1_floor > 0.0 {
         v1_floor
     } else {

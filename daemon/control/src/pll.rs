@@ -419,7 +419,7 @@ impl Pll {
                     self.resync();
                 } else {
                     self.pre = (c0, s0);
-                    self.rot = fast::versin_sin(b);
+                    self.rot = fast::versin_sin_tiny(b);
                     (self.cos_hat, self.sin_hat) = Self::rotated(self.pre, self.rot);
                 }
             } else {
@@ -445,7 +445,9 @@ impl Pll {
     #[inline]
     fn sogi(&mut self, v: f64) {
         let (va, vb) = self.sogi_step(self.va, self.vb, v + self.v_prev);
-        if va.is_finite() && vb.is_finite() {
+        // Both finite unless the sum is not (an overflow only beyond 1e308,
+        // far past any grid voltage): one test instead of two.
+        if (va + vb).is_finite() {
             self.va = va;
             self.vb = vb;
             self.v_prev = v;
@@ -455,18 +457,26 @@ impl Pll {
     #[inline]
     fn average(&mut self, x: f64) {
         let n = self.maf_n;
-        let idx = self.maf_idx.min(n - 1);
-        let old = self.maf.get(idx).copied().unwrap_or(0.0);
-        if let Some(slot) = self.maf.get_mut(idx) {
-            *slot = x;
-        }
-        if self.maf_fill < n {
+        // maf_idx < maf_n <= MAF_MAX: kept below.
+        let idx = self.maf_idx;
+        let old = match self.maf.get_mut(idx) {
+            Some(slot) => core::mem::replace(slot, x),
+            None => 0.0,
+        };
+        let next = idx + 1;
+        if self.maf_fill >= n {
+            self.maf_sum += x - old;
+            if next < n {
+                // The steady state: the window full, not at its end.
+                self.maf_idx = next;
+                self.v1 = self.maf_sum * self.maf_inv_n;
+                return;
+            }
+        } else {
             self.maf_fill += 1;
             self.maf_sum += x;
-        } else {
-            self.maf_sum += x - old;
         }
-        self.maf_idx = if idx + 1 >= n { 0 } else { idx + 1 };
+        self.maf_idx = if next >= n { 0 } else { next };
         if self.maf_idx == 0 {
             // Once per window: recompute the sum, so rounding cannot drift.
             self.maf_sum = self.maf.iter().take(n).sum();

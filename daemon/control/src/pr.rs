@@ -95,6 +95,8 @@ impl Cplx {
 pub(crate) mod fast {
     /// Upper |a| of the short series of [`versin_sin`].
     pub(crate) const SHORT_RAD: f64 = 1.0 / 32.0;
+    /// Upper |a| of the tiny-angle series of [`versin_sin_tiny`] (2^-13).
+    pub(crate) const TINY_RAD: f64 = 1.0 / 8192.0;
     /// Upper |a| of the long series of [`versin_sin`].
     pub(crate) const LONG_RAD: f64 = 0.25;
     /// Upper |y / x| (x > 0) of the series of [`atan2_norm`]: 3.58 deg.
@@ -141,6 +143,21 @@ pub(crate) mod fast {
         } else {
             let sh = (0.5 * a).sin();
             (2.0 * sh * sh, a.sin())
+        }
+    }
+
+    /// [`versin_sin`] for an angle that is usually tiny (the PLL's phase
+    /// correction per sample, `(Kp + Ki Ts) Ts eps`): for `|a| <= 2^-13` the
+    /// versine to a^4 and the sine to a^3, truncation relative to each value
+    /// below `a^4 / 360 < 7e-19` and `a^4 / 120 < 2e-18`; otherwise
+    /// [`versin_sin`].
+    #[inline]
+    pub(crate) fn versin_sin_tiny(a: f64) -> (f64, f64) {
+        if a.abs() <= TINY_RAD {
+            let a2 = a * a;
+            (a2 * (0.5 - a2 * (1.0 / 24.0)), a * (1.0 - a2 * (1.0 / 6.0)))
+        } else {
+            versin_sin(a)
         }
     }
 
@@ -339,6 +356,9 @@ pub struct Pr {
     kp: f64,
     res: [Resonator; 4],
     active: [bool; 4],
+    /// Whether any harmonic resonator (index 1..) is active: without, the
+    /// sample path touches the fundamental only.
+    harmonics: bool,
 }
 
 impl Pr {
@@ -358,7 +378,13 @@ impl Pr {
         }
         let mut active = active;
         active[0] = true;
-        Pr { kp, res, active }
+        let harmonics = active[1..].iter().any(|&on| on);
+        Pr {
+            kp,
+            res,
+            active,
+            harmonics,
+        }
     }
 
     /// Proportional gain.
@@ -380,10 +406,13 @@ impl Pr {
     /// part depends on past errors only). Does not advance the state.
     #[inline]
     pub fn output(&self, e: f64) -> f64 {
-        let mut y = self.kp * e;
-        for (r, on) in self.res.iter().zip(self.active) {
-            if on {
-                y += r.output();
+        let [r0, rh @ ..] = &self.res;
+        let mut y = self.kp * e + r0.output();
+        if self.harmonics {
+            for (r, &on) in rh.iter().zip(&self.active[1..]) {
+                if on {
+                    y += r.output();
+                }
             }
         }
         y
@@ -393,9 +422,22 @@ impl Pr {
     /// anti-windup while the actuator saturates).
     #[inline]
     pub fn advance(&mut self, e: f64, hold: bool) {
-        for (r, on) in self.res.iter_mut().zip(self.active) {
-            if on {
-                if hold { r.hold() } else { r.update(e) }
+        // Holding is advancing with no input (see [`Resonator::hold`]).
+        let e = if hold { 0.0 } else { e };
+        self.each_active(|r| r.update(e));
+    }
+
+    /// `f` on every active resonator, the fundamental first; the harmonics'
+    /// flags are read only when one is on.
+    #[inline]
+    fn each_active(&mut self, mut f: impl FnMut(&mut Resonator)) {
+        let [r0, rh @ ..] = &mut self.res;
+        f(r0);
+        if self.harmonics {
+            for (r, &on) in rh.iter_mut().zip(&self.active[1..]) {
+                if on {
+                    f(r);
+                }
             }
         }
     }
@@ -416,11 +458,7 @@ impl Pr {
     /// never advance, so their limit never acts).
     #[inline]
     pub fn set_limit(&mut self, limit: f64) {
-        for (r, on) in self.res.iter_mut().zip(self.active) {
-            if on {
-                r.set_limit(limit);
-            }
-        }
+        self.each_active(|r| r.set_limit(limit));
     }
 
     /// Clears every resonator.
@@ -481,6 +519,30 @@ mod tests {
         assert!(
             w_s < 4.5e-16 && w_vc < 4.5e-16,
             "sin {w_s:e}, versin {w_vc:e}"
+        );
+        // The tiny tier, across its edge (2^-13) and down to subnormal
+        // angles: within an ulp of versin_sin's series, and as close to
+        // libm as that series is.
+        let (mut t_s, mut t_vc, mut t_lib) = (0.0f64, 0.0f64, 0.0f64);
+        for k in -20_000..=20_000 {
+            for scale in [1e-8, 1e-20, 1e-310] {
+                let a = f64::from(k) * scale * 1e-4 / 1e-8; // +-2e-4 rad at 1e-8
+                let (vc, sn) = fast::versin_sin_tiny(a);
+                let (vc_ref, sn_ref) = fast::versin_sin(a);
+                let sh = (0.5 * a).sin();
+                t_s = t_s.max(rel(sn, sn_ref, 1e-300));
+                t_lib = t_lib.max(rel(sn, a.sin(), 1e-300));
+                if a.abs() > 1e-150 {
+                    // (below, a^2 underflows in both: vc = 0 against libm's
+                    // subnormal; the absolute error is under 1e-300)
+                    t_vc = t_vc.max(rel(vc, vc_ref, 1e-300));
+                    t_lib = t_lib.max(rel(vc, 2.0 * sh * sh, 1e-300));
+                }
+            }
+        }
+        assert!(
+            t_s < 2.3e-16 && t_vc < 2.3e-16 && t_lib < 4.5e-16,
+            "tiny tier: sin {t_s:e}, versin {t_vc:e} from the series, {t_lib:e} from libm"
         );
         // atan2 on a grid of directions, across the series' edge (1/16) and
         // far beyond (every quadrant), and for a range of magnitudes.

@@ -173,8 +173,8 @@ pub struct Plant {
     /// present linear load (see [`AffineTs`]).
     aff: AffineTs,
     /// The averaged fast path of [`Plant::step`] may be taken: averaged
-    /// fidelity, no bridge short, no scheduled event pending, a linear load
-    /// and `h_max >= Ts` (kept by [`Plant::update_fast`]).
+    /// fidelity, no bridge short, no scheduled event pending, a linear load,
+    /// no energy integrals and `h_max >= Ts` (kept by [`Plant::update_fast`]).
     fast: bool,
 }
 
@@ -350,6 +350,7 @@ impl Plant {
     /// not report energy: it saves a third of the averaged model's step.
     pub fn set_energy_accounting(&mut self, on: bool) {
         self.energy = on;
+        self.update_fast();
     }
 
     /// Whether the energy integrals are maintained.
@@ -380,9 +381,6 @@ impl Plant {
     /// the 1e-9-of-a-sampling-period time tolerance, does nothing.
     #[inline]
     pub fn step(&mut self, duty: Duty, dt: f64) {
-        if !(dt.is_finite() && dt > 0.0) {
-            return;
-        }
         let m = if duty.m.is_finite() {
             duty.m.clamp(-1.0, 1.0)
         } else {
@@ -390,13 +388,20 @@ impl Plant {
         };
         // The test below only passes with no event pending, when
         // `apply_due` would have nothing to do; the general path calls it.
+        // `dt == ts` is finite and positive.
         if duty.enable && self.fast && self.tau == 0.0 && dt == self.ts {
             // The averaged model's whole step is one segment and, with no
             // event pending and h_max >= Ts, one substep of length Ts:
             // exactly what the loop below does in this case (the same
-            // `affine_ts`), without its bookkeeping.
-            self.substep_q_ts(m);
+            // `affine_ts`; `fast` excludes the energy integrals), without
+            // its bookkeeping.
+            let (vs1, vs2) = self.grid.step_ts();
+            (self.x.i, self.x.v) = self.affine_ts(m, self.vs, vs1, vs2);
+            self.vs = vs2;
             self.half_periods += 1;
+            return;
+        }
+        if !(dt.is_finite() && dt > 0.0) {
             return;
         }
         self.step_general(duty.enable, m, dt);
@@ -502,6 +507,7 @@ impl Plant {
     /// the pending events).
     fn update_fast(&mut self) {
         self.fast = !self.shorted
+            && !self.energy
             && self.params.fidelity == Fidelity::Averaged
             && self.next_event >= self.schedule.len()
             && !matches!(self.load_model, LoadModel::ConstantPower { .. })

@@ -127,6 +127,9 @@ fn plant_step(c: &mut Criterion) {
         p.fidelity = fidelity;
         let mut plant = Plant::new(&p, 400.0, Load::Resistor { ohm: 166.67 }, Schedule::empty())
             .expect("valid plant");
+        // As the simulation runs it (the averaged model's fast path is the
+        // one without the energy integrals).
+        plant.set_energy_accounting(false);
         let dt = p.sampling_period_s();
         let duties: Vec<Duty> = (0..400)
             .map(|k| Duty {

@@ -193,11 +193,17 @@ impl Harmonics {
 
 /// Harmonics of `x`, which must hold exactly `cycles` fundamental periods.
 pub fn harmonics(x: &[f64], cycles: usize) -> Harmonics {
+    harmonics_with(&mut FftPlanner::new(), x, cycles)
+}
+
+/// [`harmonics`] with the caller's planner: series of one length share its
+/// plan (the twiddle factors are most of a short FFT's cost).
+pub fn harmonics_with(planner: &mut FftPlanner<f64>, x: &[f64], cycles: usize) -> Harmonics {
     let n = x.len();
     let cycles = cycles.max(1);
     let mut buf: Vec<Complex<f64>> = x.iter().map(|&v| Complex::new(v, 0.0)).collect();
     if n > 0 {
-        FftPlanner::new().plan_fft_forward(n).process(&mut buf);
+        planner.plan_fft_forward(n).process(&mut buf);
     }
     let amp = |order: usize| -> Complex<f64> {
         let k = order * cycles;

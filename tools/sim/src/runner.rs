@@ -226,11 +226,20 @@ pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Wavefo
     // Sample index at which each event takes effect, and the Vo_ref then.
     let mut event_idx = Vec::with_capacity(sc.events.len());
     let mut next_event = 0;
+    // The first period each event is due at (`t_s <= t_k + dt / 2`), found
+    // once, so the loop compares integers.
+    let fire: Vec<usize> = sc
+        .events
+        .iter()
+        .scan(0usize, |from, ev| {
+            *from = first_due(ev.t_s, dt, *from, n);
+            Some(*from)
+        })
+        .collect();
     let mut pending = Duty::default();
     let start = Instant::now();
     for k in 0..n {
-        let t = k as f64 * dt;
-        while next_event < sc.events.len() && sc.events[next_event].t_s <= t + 0.5 * dt {
+        while next_event < fire.len() && fire[next_event] <= k {
             let ev = sc.events[next_event];
             match ev.action {
                 Action::LoadResistor(ohm) => {
@@ -273,7 +282,7 @@ pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Wavefo
         if record {
             v_o.push(s.v_o);
             v_o_avg.push(a);
-            w.t.push(t);
+            w.t.push(k as f64 * dt);
             w.v_s.push(s.v_s);
             w.i_s.push(s.i_s);
             w.ip_ref.push(st.ip_ref);
@@ -320,8 +329,10 @@ pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Wavefo
     } else {
         (&win_v_s[..], &win_i_s[..], &win_ip_ref[..], &win_v_o[..])
     };
-    let h = metrics::harmonics(win_i_s, cycles);
-    let (p, q) = fundamental_powers(win_v_s, win_i_s, &h, cycles);
+    // One planner: i_s and v_s have the same length, so one plan.
+    let mut planner = rustfft::FftPlanner::new();
+    let h = metrics::harmonics_with(&mut planner, win_i_s, cycles);
+    let (p, q) = fundamental_powers(&mut planner, win_v_s, win_i_s, &h, cycles);
 
     let report = SimReport {
         name: cfg.name.clone(),
@@ -356,12 +367,38 @@ pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Wavefo
     Ok((report, w))
 }
 
+/// The first period `k >= from` (up to `n`: never) at which an event at
+/// `t_s` is due, `t_s <= k dt + dt / 2`, by the same floating-point test the
+/// events' times are compared with at every period.
+fn first_due(t_s: f64, dt: f64, from: usize, n: usize) -> usize {
+    let due = |k: usize| t_s <= k as f64 * dt + 0.5 * dt;
+    let guess = ((t_s - 0.5 * dt) / dt).ceil();
+    let mut k = if guess.is_finite() && guess > 0.0 {
+        (guess as usize).clamp(from, n)
+    } else {
+        from
+    };
+    while k > from && due(k - 1) {
+        k -= 1;
+    }
+    while k < n && !due(k) {
+        k += 1;
+    }
+    k
+}
+
 /// Active power (mean of v i) and fundamental reactive power supplied to the
 /// grid (V1 I1 sin(phi_i - phi_v) / 2, positive for a leading current) over a
 /// whole number of cycles; `hi` is `metrics::harmonics(i, cycles)`.
-fn fundamental_powers(v: &[f64], i: &[f64], hi: &Harmonics, cycles: usize) -> (f64, f64) {
+fn fundamental_powers(
+    planner: &mut rustfft::FftPlanner<f64>,
+    v: &[f64],
+    i: &[f64],
+    hi: &Harmonics,
+    cycles: usize,
+) -> (f64, f64) {
     let p = metrics::mean(&v.iter().zip(i).map(|(a, b)| a * b).collect::<Vec<_>>());
-    let hv = metrics::harmonics(v, cycles);
+    let hv = metrics::harmonics_with(planner, v, cycles);
     let q = 0.5
         * hv.fundamental_peak
         * hi.fundamental_peak
