@@ -395,9 +395,7 @@ impl Plant {
             // exactly what the loop below does in this case (the same
             // `affine_ts`; `fast` excludes the energy integrals), without
             // its bookkeeping.
-            let (vs1, vs2) = self.grid.step_ts();
-            (self.x.i, self.x.v) = self.affine_ts(m, self.vs, vs1, vs2);
-            self.vs = vs2;
+            self.substep_q_ts_state(m);
             self.half_periods += 1;
             return;
         }
@@ -565,24 +563,33 @@ impl Plant {
     /// conductance): RK4's step in the closed form of [`Plant::affine_ts`].
     #[inline(always)]
     fn substep_q_ts(&mut self, q: f64) {
+        if !self.energy {
+            self.substep_q_ts_state(q);
+            return;
+        }
         let h = self.ts;
         let (vs1, vs2) = self.grid.step_ts();
         let (i, v) = self.affine_ts(q, self.vs, vs1, vs2);
-        self.x = if self.energy {
-            // The energy integrals from RK4's stages; the state from the
-            // closed form either way, so it does not depend on the flag.
-            let g = match self.load_model {
-                LoadModel::Conductance(g) => g,
-                _ => 0.0,
-            };
-            X {
-                i,
-                v,
-                ..self.rk4_linear(h, q, g, self.vs, vs1, vs2)
-            }
-        } else {
-            X { i, v, ..self.x }
+        // The energy integrals from RK4's stages; the state from the closed
+        // form either way, so it does not depend on the flag.
+        let g = match self.load_model {
+            LoadModel::Conductance(g) => g,
+            _ => 0.0,
         };
+        self.x = X {
+            i,
+            v,
+            ..self.rk4_linear(h, q, g, self.vs, vs1, vs2)
+        };
+        self.vs = vs2;
+    }
+
+    /// [`Plant::substep_q_ts`] without the energy integrals: the state only
+    /// (the averaged model's fast path).
+    #[inline(always)]
+    fn substep_q_ts_state(&mut self, q: f64) {
+        let (vs1, vs2) = self.grid.step_ts();
+        (self.x.i, self.x.v) = self.affine_ts(q, self.vs, vs1, vs2);
         self.vs = vs2;
     }
 
