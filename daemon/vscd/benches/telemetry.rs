@@ -743,26 +743,27 @@ fn main() -> std::process::ExitCode {
             },
             b.len()
         );
-        println!(
-            "    total      last t_ns -> received    {}",
-            d(|s| s.received.saturating_sub(s.last_t))
-        );
-        println!(
-            "    drain      last t_ns -> flushed     {}",
-            d(|s| s.flushed.saturating_sub(s.last_t))
-        );
-        println!(
-            "    queue      flushed -> put starts    {}",
-            d(|s| s.put_start.saturating_sub(s.flushed))
-        );
-        println!(
-            "    put        put starts -> returns    {}",
-            d(|s| s.put_end.saturating_sub(s.put_start))
-        );
-        println!(
-            "    delivery   put starts -> received   {}",
-            d(|s| s.received.saturating_sub(s.put_start))
-        );
+        type Stage = (&'static str, fn(&Stamps) -> u64);
+        let stages: [Stage; 5] = [
+            ("total      last t_ns -> received    ", |s| {
+                s.received.saturating_sub(s.last_t)
+            }),
+            ("drain      last t_ns -> flushed     ", |s| {
+                s.flushed.saturating_sub(s.last_t)
+            }),
+            ("queue      flushed -> put starts    ", |s| {
+                s.put_start.saturating_sub(s.flushed)
+            }),
+            ("put        put starts -> returns    ", |s| {
+                s.put_end.saturating_sub(s.put_start)
+            }),
+            ("delivery   put starts -> received   ", |s| {
+                s.received.saturating_sub(s.put_start)
+            }),
+        ];
+        for (label, stage) in stages {
+            println!("    {label}{}", d(stage));
+        }
         println!("    drain loop wake-up interval         {}", spread(wakes));
     }
     println!();
