@@ -32,8 +32,9 @@
 use thiserror::Error;
 
 use crate::current::CurrentLoop;
-use crate::dc_bus::{self, DcBus};
-use crate::design::DcBusDesign;
+use crate::dc_bus::{self, DcBus, DcBusDesign};
+use crate::inner::{InnerLoops, InnerParams};
+use crate::outer::{OuterLoop, OuterParams};
 use crate::pll::Pll;
 use crate::{Duty, Samples};
 
@@ -130,37 +131,47 @@ pub enum ControlError {
     },
 }
 
-/// The control cascade.
+/// The control cascade of the full topology: [`InnerLoops`] (PLL, current
+/// loop) every tick and [`OuterLoop`] (DC-bus loop) every
+/// `voltage_divider`-th tick, in one process.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Controller {
     params: ControllerParams,
-    pll: Pll,
-    dc: DcBus,
-    cur: CurrentLoop,
+    inner: InnerLoops,
+    outer: OuterLoop,
     tick: u64,
     /// `tick % voltage_divider`, kept by counting (no division per tick).
     tick_phase: u32,
     enabled: bool,
-    vo_ref: f64,
-    q_ref: f64,
-    pending_vo_ref: f64,
-    pending_q_ref: f64,
-    pending_design: Option<DcBusDesign>,
-    ip_ref: f64,
-    iq_ref: f64,
-    is_ref: f64,
-    m: f64,
-    bad_samples: u64,
-    /// Whether the last tick ran the loops (samples finite, loops enabled):
-    /// [`Controller::internals`] reports `u` only then.
-    last_ran: bool,
-    /// `enabled` during the last tick (a later `set_enabled` shows from the
-    /// next tick on).
-    last_enabled: bool,
 }
 
 fn out_of_range(name: &'static str, value: f64, range: &'static str) -> ControlError {
     ControlError::OutOfRange { name, value, range }
+}
+
+impl ControllerParams {
+    /// The inner loops' share: the resonators retune at the voltage-loop
+    /// ticks.
+    pub fn inner(&self) -> InnerParams {
+        InnerParams {
+            f_sample_hz: self.f_sample_hz,
+            retune_divider: self.voltage_divider,
+            current: self.current,
+            pll: self.pll,
+        }
+    }
+
+    /// The outer loop's share, at `voltage_divider` sampling periods.
+    pub fn outer(&self) -> OuterParams {
+        OuterParams {
+            ts_s: 1.0 / self.f_sample_hz * f64::from(self.voltage_divider),
+            dc_bus: self.dc_bus,
+            vo_ref_v: self.vo_ref_v,
+            q_ref_var: self.q_ref_var,
+            ip_limit_a: self.ip_limit_a,
+            v1_nominal: self.pll.v1_nominal,
+        }
+    }
 }
 
 impl Controller {
@@ -186,31 +197,18 @@ impl Controller {
         if !(p.ip_limit_a.is_finite() && p.ip_limit_a > 0.0) {
             return Err(out_of_range("ip_limit_a", p.ip_limit_a, "> 0, finite"));
         }
-        let ts = 1.0 / p.f_sample_hz;
-        let ts_v = ts * f64::from(p.voltage_divider);
-        let dc = DcBus::new(&p.dc_bus, ts_v, p.ip_limit_a)?;
-        let cur = CurrentLoop::new(&p.current, ts)?;
-        let pll = Pll::new(&p.pll, ts)?;
+        // Same order of checks as always: the DC-bus design, then the
+        // current loop, then the PLL.
+        dc_bus::validate_design(&p.dc_bus)?;
+        let inner = InnerLoops::new(&p.inner())?;
+        let outer = OuterLoop::new(&p.outer())?;
         Ok(Controller {
             params: *p,
-            pll,
-            dc,
-            cur,
+            inner,
+            outer,
             tick: 0,
             tick_phase: 0,
             enabled: false,
-            vo_ref: p.vo_ref_v,
-            q_ref: p.q_ref_var,
-            pending_vo_ref: p.vo_ref_v,
-            pending_q_ref: p.q_ref_var,
-            pending_design: None,
-            ip_ref: 0.0,
-            iq_ref: 0.0,
-            is_ref: 0.0,
-            m: 0.0,
-            bad_samples: 0,
-            last_ran: false,
-            last_enabled: false,
         })
     }
 
@@ -224,81 +222,22 @@ impl Controller {
             self.tick_phase = 0;
         }
 
-        let sample_ok = s.v_s.is_finite() && s.i_s.is_finite() && s.v_o.is_finite();
-        self.pll.step(s.v_s);
-
-        if voltage_tick {
-            self.apply_pending();
-            self.cur.set_grid_omega(if self.pll.locked() {
-                self.pll.omega()
-            } else {
-                self.pll.omega_nominal()
-            });
+        let ok = self.inner.sense(s, voltage_tick);
+        if voltage_tick && self.outer.apply_pending() {
+            self.params.dc_bus = *self.outer.design();
         }
-
-        let duty = if !sample_ok {
-            self.bad_samples = self.bad_samples.saturating_add(1);
-            self.m = 0.0;
-            Duty {
-                m: 0.0,
-                enable: false,
-            }
-        } else if !self.enabled {
-            self.hold_reset();
-            Duty {
-                m: 0.0,
-                enable: false,
-            }
-        } else {
-            if voltage_tick {
-                self.ip_ref = self.dc.step(self.vo_ref - s.v_o);
-                self.iq_ref = dc_bus::iq_ref(
-                    self.q_ref,
-                    self.pll.v1(),
-                    0.1 * self.pll.v1_nominal(),
-                    self.params.ip_limit_a,
-                );
-            }
-            let (sn, cs) = self.pll.sin_cos();
-            self.is_ref = self.ip_ref * cs - self.iq_ref * sn;
-            // The samples are finite (`sample_ok`).
-            self.m = self.cur.step_sampled(self.is_ref, s.i_s, s.v_s, s.v_o);
-            Duty {
-                m: self.m,
-                enable: true,
-            }
-        };
-
-        // The snapshot is assembled on demand from these and the state the
-        // tick left ([`Controller::internals`]), not copied every tick.
-        self.last_ran = sample_ok && self.enabled;
-        self.last_enabled = self.enabled;
-        duty
-    }
-
-    fn apply_pending(&mut self) {
-        self.vo_ref = self.pending_vo_ref;
-        self.q_ref = self.pending_q_ref;
-        if let Some(d) = self.pending_design.take() {
-            // Validated when it was set; a failure here leaves the old design.
-            if self.dc.set_design(&d).is_ok() {
-                self.params.dc_bus = d;
-            }
+        if ok && !self.enabled {
+            self.outer.hold_reset();
+        } else if ok && voltage_tick {
+            self.outer.step(s.v_o, self.inner.pll().v1());
         }
-    }
-
-    fn hold_reset(&mut self) {
-        self.dc.reset();
-        self.cur.reset();
-        self.ip_ref = 0.0;
-        self.iq_ref = 0.0;
-        self.is_ref = 0.0;
-        self.m = 0.0;
+        self.inner.actuate(s, ok, self.outer.refs())
     }
 
     /// Integrators and filters of both loops cleared; the PLL is kept.
     pub fn reset(&mut self) {
-        self.hold_reset();
+        self.inner.reset();
+        self.outer.hold_reset();
     }
 
     /// Enables or disables the loops. Disabled: the PLL runs, the loops are
@@ -306,8 +245,9 @@ impl Controller {
     /// from rest.
     pub fn set_enabled(&mut self, on: bool) {
         if on && !self.enabled {
-            self.hold_reset();
+            self.outer.hold_reset();
         }
+        self.inner.set_enabled(on);
         self.enabled = on;
     }
 
@@ -315,25 +255,19 @@ impl Controller {
     /// tick. Non-finite or non-positive values are ignored (the supervisor
     /// validates commands).
     pub fn set_vo_ref(&mut self, v: f64) {
-        if v.is_finite() && v > 0.0 {
-            self.pending_vo_ref = v;
-        }
+        self.outer.set_vo_ref(v);
     }
 
     /// New reactive power reference \[var\], applied at the next voltage-loop
     /// tick. Non-finite values are ignored.
     pub fn set_q_ref(&mut self, q: f64) {
-        if q.is_finite() {
-            self.pending_q_ref = q;
-        }
+        self.outer.set_q_ref(q);
     }
 
     /// New DC-bus design, applied bumplessly at the next voltage-loop tick
     /// (see [`DcBus::set_design`]). An invalid design is ignored.
     pub fn set_dc_bus_design(&mut self, d: &DcBusDesign) {
-        if dc_bus::validate_design(d).is_ok() {
-            self.pending_design = Some(*d);
-        }
+        self.outer.set_dc_bus_design(d);
     }
 
     /// The signals after the last tick (before the first: the references
@@ -342,25 +276,27 @@ impl Controller {
     pub fn internals(&self) -> Internals {
         if self.tick == 0 {
             return Internals {
-                vo_ref: self.vo_ref,
-                q_ref: self.q_ref,
+                vo_ref: self.outer.vo_ref(),
+                q_ref: self.outer.q_ref(),
                 ..Internals::default()
             };
         }
+        let pll = self.inner.pll();
+        let refs = self.outer.refs();
         Internals {
             tick: self.tick - 1,
-            ip_ref: self.ip_ref,
-            iq_ref: self.iq_ref,
-            is_ref: self.is_ref,
-            theta: self.pll.theta(),
-            omega: self.pll.omega(),
-            v1: self.pll.v1(),
-            locked: self.pll.locked(),
-            u: if self.last_ran { self.cur.u() } else { 0.0 },
-            m: self.m,
-            enabled: self.last_enabled,
-            vo_ref: self.vo_ref,
-            q_ref: self.q_ref,
+            ip_ref: refs.ip_ref,
+            iq_ref: refs.iq_ref,
+            is_ref: self.inner.is_ref(),
+            theta: pll.theta(),
+            omega: pll.omega(),
+            v1: pll.v1(),
+            locked: pll.locked(),
+            u: self.inner.u(),
+            m: self.inner.m(),
+            enabled: self.inner.last_enabled(),
+            vo_ref: self.outer.vo_ref(),
+            q_ref: self.outer.q_ref(),
         }
     }
 
@@ -371,22 +307,32 @@ impl Controller {
 
     /// Ticks whose samples were not finite (each gave `m = 0`, PWM off).
     pub fn bad_samples(&self) -> u64 {
-        self.bad_samples
+        self.inner.bad_samples()
     }
 
     /// The PLL (for inspection).
     pub fn pll(&self) -> &Pll {
-        &self.pll
+        self.inner.pll()
     }
 
     /// The current loop (for inspection).
     pub fn current_loop(&self) -> &CurrentLoop {
-        &self.cur
+        self.inner.current_loop()
     }
 
     /// The DC-bus loop (for inspection).
     pub fn dc_bus(&self) -> &DcBus {
-        &self.dc
+        self.outer.dc_bus()
+    }
+
+    /// The inner loops (PLL, current loop).
+    pub fn inner(&self) -> &InnerLoops {
+        &self.inner
+    }
+
+    /// The outer loop (DC-bus loop).
+    pub fn outer(&self) -> &OuterLoop {
+        &self.outer
     }
 }
 

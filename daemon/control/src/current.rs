@@ -50,6 +50,9 @@
 //!
 //! Non-finite inputs: the step outputs m = 0 and leaves the state untouched.
 
+#[cfg(not(feature = "std"))]
+use crate::math::Float as _;
+
 use crate::TAU;
 use crate::controller::{ControlError, CurrentLoopParams};
 use crate::pr::{Cplx, ORDERS, Pr};

@@ -22,9 +22,54 @@
 //! A non-finite error is treated as zero (state held finite, see `Pi`).
 
 use crate::controller::ControlError;
-use crate::design::{DcBusDesign, Scheme};
 use crate::lpf::Lpf;
 use crate::pi::{Pi, PiParams};
+
+/// Which DC-bus voltage control scheme.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Scheme {
+    /// Conventional PI (paper section 3, Fig. 3).
+    Conventional,
+    /// PI in series with a first-order LPF, tuned by the extended SO (section 4, Fig. 4).
+    Improved,
+}
+
+/// The DC-bus plant as the voltage loop sees it (Fig. 2b): process gain
+/// `V1 / (2 Vo_ref Co s)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DcBusPlant {
+    /// Peak fundamental grid voltage V1 \[V\] (230 V rms -> 325.27 V).
+    pub v1_peak: f64,
+    /// DC-bus reference voltage Vo_ref \[V\].
+    pub vo_ref: f64,
+    /// DC-bus capacitance Co \[F\].
+    pub co: f64,
+    /// Grid frequency \[Hz\] (omega_s = 2 pi f).
+    pub grid_freq_hz: f64,
+}
+
+/// A designed DC-bus voltage controller: `i_p,ref = Kp (1 + 1/(Ti s)) [1/(Tf s + 1)] e_v`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DcBusDesign {
+    /// Scheme.
+    pub scheme: Scheme,
+    /// The plant it was designed for.
+    pub plant: DcBusPlant,
+    /// Phase margin \[deg\] at the design point.
+    pub phase_margin_deg: f64,
+    /// beta (improved; for conventional, NaN).
+    pub beta: f64,
+    /// xi (conventional; for improved, NaN).
+    pub xi: f64,
+    /// Natural frequency omega_n \[rad/s\].
+    pub omega_n: f64,
+    /// Proportional gain Kp \[A/V\].
+    pub kp: f64,
+    /// Integral time Ti \[s\].
+    pub ti: f64,
+    /// LPF time constant Tf \[s\]; 0 for the conventional scheme.
+    pub tf: f64,
+}
 
 /// The DC-bus voltage controller of one scheme.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -231,7 +276,6 @@ pub fn iq_ref(q_ref: f64, v1: f64, v1_floor: f64, limit: f64) -> f64 {
 mod tests {
     use super::*;
     use crate::TAU;
-    use crate::design::DcBusPlant;
 
     const V1: f64 = 325.27;
     const VO: f64 = 400.0;

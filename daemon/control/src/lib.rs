@@ -12,26 +12,48 @@
 //! - [`pr`], [`current`]: the proportional-resonant grid-current controller
 //!   with grid-voltage feedforward and optional harmonic resonators;
 //! - [`pll`]: the single-phase SOGI PLL (theta, omega, V1, lock flag);
-//! - [`controller`]: the whole cascade at its rates (current loop every
-//!   tick, DC-bus loop every Nth tick);
+//! - [`inner`]: PLL + current loop at the base rate (the stage's share in
+//!   the split topology), [`outer`]: the DC-bus loop and i_q,ref at the
+//!   outer rate (the daemon's share);
+//! - [`controller`]: the whole cascade of the full topology (inner every
+//!   tick, outer every Nth tick);
 //! - [`design`]: the extended symmetrical optimum and the conventional
 //!   second-order design (section 4, eqs. 12-13, 22-27);
 //! - [`analysis`]: |G_vl(jw)|, %I3 (eq. 19), exact power-step responses
 //!   (eqs. 14, 29-31), ITAE (eq. 32), open-loop phase margin (Fig. 10).
+//!
+//! # `no_std`
+//!
+//! Without the default `std` feature the crate is `#![no_std]` (no
+//! allocation either) for a stage's firmware: everything but [`design`] and
+//! [`analysis`] (offline, host-only) builds, with the maths from `libm`
+//! ([`math`]). With `std` the same code uses `f64`'s own methods, so host
+//! results are unchanged.
+#![cfg_attr(not(feature = "std"), no_std)]
 #![forbid(unsafe_code)]
 
+#[cfg(feature = "std")]
 pub mod analysis;
 pub mod controller;
 pub mod current;
 pub mod dc_bus;
+#[cfg(feature = "std")]
 pub mod design;
+pub mod inner;
 pub mod lpf;
+#[cfg_attr(feature = "std", allow(dead_code))]
+mod math;
+pub mod outer;
 pub mod pi;
 pub mod pll;
 pub mod pr;
 
 pub use controller::{Controller, ControllerParams, Internals};
-pub use design::{Bandwidth, DcBusDesign, DcBusPlant, DesignError, DesignSpec, Margin, Scheme};
+pub use dc_bus::{DcBusDesign, DcBusPlant, Scheme};
+#[cfg(feature = "std")]
+pub use design::{Bandwidth, DesignError, DesignSpec, Margin};
+pub use inner::{CurrentRefs, InnerLoops, InnerParams};
+pub use outer::{OuterLoop, OuterParams};
 
 /// One set of measurements sampled synchronously with the PWM: what a
 /// `Samples` frame carries.
@@ -54,6 +76,14 @@ pub struct Duty {
     pub m: f64,
     /// PWM enable; when false the bridge is off (diodes only) and `m` is 0.
     pub enable: bool,
+}
+
+impl Duty {
+    /// PWM off.
+    pub const OFF: Duty = Duty {
+        m: 0.0,
+        enable: false,
+    };
 }
 
 /// Two pi.

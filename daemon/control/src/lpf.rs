@@ -17,6 +17,9 @@
 //! initial state, so it stays between them (monotone toward a step, never
 //! overshooting it); a non-finite input is ignored (the state is held).
 
+#[cfg(not(feature = "std"))]
+use crate::math::Float as _;
+
 /// First-order low-pass filter, ZOH-exact.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Lpf {

@@ -79,6 +79,9 @@
 //!   the next there are one short series, one rotation and the phase
 //!   detector's series.
 
+#[cfg(not(feature = "std"))]
+use crate::math::Float as _;
+
 use crate::TAU;
 use crate::controller::{ControlError, PllParams};
 use crate::pr::fast;

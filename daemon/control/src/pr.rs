@@ -25,6 +25,9 @@
 //! Invariants: state finite (non-finite errors are not integrated), amplitude
 //! `sqrt(x1^2 + x2^2) <= limit`.
 
+#[cfg(not(feature = "std"))]
+use crate::math::Float as _;
+
 /// Minimal complex number for the construction-time frequency-response
 /// computations (never used on the sample path).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -93,6 +96,8 @@ impl Cplx {
 /// range each function falls back to libm, so every finite argument is
 /// handled. The tests compare them with libm over and beyond their ranges.
 pub(crate) mod fast {
+    #[cfg(not(feature = "std"))]
+    use crate::math::Float as _;
     /// Upper |a| of the short series of [`versin_sin`].
     pub(crate) const SHORT_RAD: f64 = 1.0 / 32.0;
     /// Upper |a| of the tiny-angle series of [`versin_sin_tiny`] (2^-13).
