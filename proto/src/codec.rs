@@ -12,12 +12,12 @@
 use crate::crc::e2e_crc;
 use crate::frame::{CanBase, Counter, Frame};
 use crate::layout::{
-    COUNTER, FAULTS_START, MsgKind, SignalDef, daemon_status, duty, emu_command, samples,
-    stage_status,
+    COUNTER, FAULTS_START, MsgKind, SignalDef, daemon_status, duty, emu_command, reference,
+    samples, stage_report, stage_status,
 };
 use crate::msg::{
-    DaemonState, DaemonStatus, Duty, EmuCommand, EmuFault, Faults, Message, Samples, StageState,
-    StageStatus,
+    DaemonState, DaemonStatus, Duty, EmuCommand, EmuFault, Faults, Message, Reference, Samples,
+    StageReport, StageState, StageStatus,
 };
 
 /// Which signals were saturated on encode: bit `n` set = the signal that
@@ -117,7 +117,7 @@ mod sealed {
     pub trait Sealed {}
 }
 
-/// A message that [`encode`] accepts: the five message structs and [`Message`].
+/// A message that [`encode`] accepts: the seven message structs and [`Message`].
 pub trait Encode: sealed::Sealed {
     /// The message kind.
     fn kind(&self) -> MsgKind;
@@ -335,6 +335,70 @@ impl EmuCommand {
     }
 }
 
+impl sealed::Sealed for StageReport {}
+impl Encode for StageReport {
+    fn kind(&self) -> MsgKind {
+        MsgKind::StageReport
+    }
+    #[inline]
+    fn pack(&self, w: &mut u64, sat: &mut Saturation) {
+        put_bool(w, &stage_report::PWM_ACTIVE, self.pwm_active);
+        put_bool(w, &stage_report::STAGE_FAULT, self.stage_fault);
+        put_bool(w, &stage_report::PLL_LOCKED, self.pll_locked);
+        put_bool(w, &stage_report::REF_TIMEOUT, self.ref_timeout);
+        put_phys(w, sat, &stage_report::V_O, self.v_o);
+        put_phys(w, sat, &stage_report::V1, self.v1);
+        put_phys(w, sat, &stage_report::GRID_FREQ, self.grid_freq_hz);
+        put_phys(w, sat, &stage_report::IS_PEAK, self.is_peak);
+    }
+}
+
+impl StageReport {
+    #[inline]
+    fn unpack(w: u64) -> Result<Self, DecodeError> {
+        let k = MsgKind::StageReport;
+        Ok(StageReport {
+            pwm_active: get_bool(w, &stage_report::PWM_ACTIVE),
+            stage_fault: get_bool(w, &stage_report::STAGE_FAULT),
+            pll_locked: get_bool(w, &stage_report::PLL_LOCKED),
+            ref_timeout: get_bool(w, &stage_report::REF_TIMEOUT),
+            v_o: get_phys(k, w, &stage_report::V_O)?,
+            v1: get_phys(k, w, &stage_report::V1)?,
+            grid_freq_hz: get_phys(k, w, &stage_report::GRID_FREQ)?,
+            is_peak: get_phys(k, w, &stage_report::IS_PEAK)?,
+        })
+    }
+}
+
+impl sealed::Sealed for Reference {}
+impl Encode for Reference {
+    fn kind(&self) -> MsgKind {
+        MsgKind::Reference
+    }
+    #[inline]
+    fn pack(&self, w: &mut u64, sat: &mut Saturation) {
+        reference::REPORT_COUNTER.put_raw(w, i64::from(self.report_counter.get()));
+        put_phys(w, sat, &reference::IP_REF, self.ip_ref);
+        put_phys(w, sat, &reference::IQ_REF, self.iq_ref);
+        put_bool(w, &reference::ENABLE, self.enable);
+    }
+}
+
+impl Reference {
+    #[inline]
+    fn unpack(w: u64) -> Result<Self, DecodeError> {
+        let k = MsgKind::Reference;
+        let echo = get_checked(k, w, &reference::REPORT_COUNTER)?;
+        Ok(Reference {
+            report_counter: Counter::new(echo as u8)
+                .ok_or_else(|| invalid(k, &reference::REPORT_COUNTER, echo))?,
+            ip_ref: get_phys(k, w, &reference::IP_REF)?,
+            iq_ref: get_phys(k, w, &reference::IQ_REF)?,
+            enable: get_bool(w, &reference::ENABLE),
+        })
+    }
+}
+
 impl Message {
     /// The message kind.
     #[inline]
@@ -345,6 +409,8 @@ impl Message {
             Message::StageStatus(_) => MsgKind::StageStatus,
             Message::DaemonStatus(_) => MsgKind::DaemonStatus,
             Message::EmuCommand(_) => MsgKind::EmuCommand,
+            Message::StageReport(_) => MsgKind::StageReport,
+            Message::Reference(_) => MsgKind::Reference,
         }
     }
 }
@@ -362,6 +428,8 @@ impl Encode for Message {
             Message::StageStatus(m) => m.pack(w, sat),
             Message::DaemonStatus(m) => m.pack(w, sat),
             Message::EmuCommand(m) => m.pack(w, sat),
+            Message::StageReport(m) => m.pack(w, sat),
+            Message::Reference(m) => m.pack(w, sat),
         }
     }
 }
@@ -426,6 +494,8 @@ pub fn decode(frame: &Frame, base: CanBase) -> Result<Message, DecodeError> {
         MsgKind::StageStatus => StageStatus::unpack(word).map(Message::StageStatus),
         MsgKind::DaemonStatus => DaemonStatus::unpack(word).map(Message::DaemonStatus),
         MsgKind::EmuCommand => EmuCommand::unpack(word).map(Message::EmuCommand),
+        MsgKind::StageReport => StageReport::unpack(word).map(Message::StageReport),
+        MsgKind::Reference => Reference::unpack(word).map(Message::Reference),
     }
 }
 
@@ -479,11 +549,11 @@ mod tests {
         assert!(decode(&good, base).is_ok());
 
         let mut f = good;
-        f.id = 0x102;
+        f.id = 0x104;
         assert_eq!(
             decode(&f, base),
             Err(DecodeError::UnknownId {
-                id: 0x102,
+                id: 0x104,
                 base: 0x100
             })
         );
@@ -545,6 +615,129 @@ mod tests {
         let moved = encode(&Samples::default(), Counter::ZERO, other).frame;
         assert_eq!(moved.id, 0x300);
         assert_eq!(moved.data, samples.data);
+    }
+
+    /// Hand-packed split-topology frames, independent of the packing helpers.
+    #[test]
+    fn stage_report_frame_bytes_by_hand() {
+        let r = StageReport {
+            pwm_active: true,
+            stage_fault: false,
+            pll_locked: true,
+            ref_timeout: true,
+            v_o: 400.0,          // raw 20000 = 0x4E20
+            v1: 325.25,          // raw 2602 = 0xA2A
+            grid_freq_hz: 50.02, // raw (50.02 - 30) / 0.02 = 1001 = 0x3E9
+            is_peak: 9.3,        // raw 93 = 0x05D
+        };
+        let e = encode(&r, Counter::new(4).expect("valid"), CanBase::DEFAULT);
+        assert_eq!(e.frame.id, 0x102);
+        assert!(!e.saturated.any());
+        // Word bits: 8-11 counter 4, 12-15 flags 0b1101, 16-31 v_o,
+        // 32-43 v1, 44-54 grid_freq, 55-63 is_peak.
+        let word: u64 =
+            4 << 8 | 0b1101 << 12 | 0x4E20 << 16 | 0xA2A << 32 | 0x3E9 << 44 | 0x05D << 55;
+        assert_eq!(&e.frame.data[1..], &word.to_le_bytes()[1..]);
+        assert_eq!(
+            e.frame.data[0],
+            e2e_crc(0x1A03, &word.to_le_bytes()[1..]),
+            "CRC over data ID 0x1A03"
+        );
+        let Ok(Message::StageReport(d)) = decode(&e.frame, CanBase::DEFAULT) else {
+            panic!("own StageReport frame does not decode")
+        };
+        assert_eq!((d.v_o, d.v1), (400.0, 325.25));
+        assert!((d.is_peak - 9.3).abs() < 1e-9, "{}", d.is_peak);
+        assert!((d.grid_freq_hz - 50.02).abs() < 1e-9, "{}", d.grid_freq_hz);
+        assert_eq!(
+            (d.pwm_active, d.stage_fault, d.pll_locked, d.ref_timeout),
+            (true, false, true, true)
+        );
+    }
+
+    #[test]
+    fn reference_frame_bytes_by_hand_and_its_invalid_raws() {
+        let r = Reference {
+            report_counter: Counter::new(9).expect("valid"),
+            ip_ref: 9.25, // raw 9250 = 0x2422
+            iq_ref: -1.5, // raw -1500 = 0xFA24
+            enable: true,
+        };
+        let e = encode(&r, Counter::new(1).expect("valid"), CanBase::DEFAULT);
+        assert_eq!(e.frame.id, 0x103);
+        assert_eq!(
+            &e.frame.data[1..],
+            &[0x91, 0x22, 0x24, 0x24, 0xFA, 0x01, 0x00]
+        );
+        assert_eq!(e.frame.data[0], e2e_crc(0x1A04, &e.frame.data[1..]));
+        let Ok(Message::Reference(d)) = decode(&e.frame, CanBase::DEFAULT) else {
+            panic!("own Reference frame does not decode")
+        };
+        assert_eq!((d.report_counter, d.enable), (r.report_counter, true));
+        assert!((d.ip_ref - 9.25).abs() < 1e-9, "{}", d.ip_ref);
+        assert!((d.iq_ref + 1.5).abs() < 1e-9, "{}", d.iq_ref);
+
+        // Saturation: +-40 A clamps to +-32.767 A and is flagged per signal.
+        let big = Reference {
+            ip_ref: 40.0,
+            iq_ref: f64::NEG_INFINITY,
+            ..r
+        };
+        let e = encode(&big, Counter::ZERO, CanBase::DEFAULT);
+        assert!(e.saturated.contains(&reference::IP_REF));
+        assert!(e.saturated.contains(&reference::IQ_REF));
+        assert!(!e.saturated.contains(&reference::REPORT_COUNTER));
+        let w = u64::from_le_bytes(e.frame.data);
+        assert_eq!(reference::IP_REF.get_raw(w), 32767);
+        assert_eq!(reference::IQ_REF.get_raw(w), -32767);
+
+        // Raw -32768 in iq_ref, or report_counter 15, with a matching CRC.
+        let mut f = encode(&r, Counter::ZERO, CanBase::DEFAULT).frame;
+        f.data[4] = 0x00;
+        f.data[5] = 0x80;
+        f.data[0] = e2e_crc(0x1A04, &f.data[1..]);
+        assert_eq!(
+            decode(&f, CanBase::DEFAULT),
+            Err(DecodeError::InvalidValue {
+                kind: MsgKind::Reference,
+                signal: "iq_ref",
+                raw: -32768
+            })
+        );
+        let mut f = encode(&r, Counter::ZERO, CanBase::DEFAULT).frame;
+        f.data[1] |= 0xF0;
+        f.data[0] = e2e_crc(0x1A04, &f.data[1..]);
+        assert_eq!(
+            decode(&f, CanBase::DEFAULT),
+            Err(DecodeError::InvalidValue {
+                kind: MsgKind::Reference,
+                signal: "report_counter",
+                raw: 15
+            })
+        );
+    }
+
+    #[test]
+    fn stage_report_saturates_below_the_30_hz_offset() {
+        let r = StageReport {
+            grid_freq_hz: 12.0,
+            v1: 600.0,
+            is_peak: -1.0,
+            ..StageReport::default()
+        };
+        let e = encode(&r, Counter::ZERO, CanBase::DEFAULT);
+        for s in [
+            &stage_report::GRID_FREQ,
+            &stage_report::V1,
+            &stage_report::IS_PEAK,
+        ] {
+            assert!(e.saturated.contains(s), "{} not flagged", s.name);
+        }
+        assert!(!e.saturated.contains(&stage_report::V_O));
+        let Ok(Message::StageReport(d)) = decode(&e.frame, CanBase::DEFAULT) else {
+            panic!("saturated StageReport does not decode")
+        };
+        assert_eq!((d.grid_freq_hz, d.v1, d.is_peak), (30.0, 511.875, 0.0));
     }
 
     #[test]

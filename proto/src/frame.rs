@@ -193,7 +193,7 @@ mod tests {
             }
         }
         assert_eq!(CanBase::DEFAULT.kind_of(0x0FF), None);
-        assert_eq!(CanBase::DEFAULT.kind_of(0x102), None);
+        assert_eq!(CanBase::DEFAULT.kind_of(0x104), None);
     }
 
     #[test]

@@ -200,16 +200,22 @@ pub enum MsgKind {
     DaemonStatus = 3,
     /// [`crate::EmuCommand`].
     EmuCommand = 4,
+    /// [`crate::StageReport`] (split topology).
+    StageReport = 5,
+    /// [`crate::Reference`] (split topology).
+    Reference = 6,
 }
 
 impl MsgKind {
     /// Every kind, in table order.
-    pub const ALL: [MsgKind; 5] = [
+    pub const ALL: [MsgKind; 7] = [
         MsgKind::Samples,
         MsgKind::Duty,
         MsgKind::StageStatus,
         MsgKind::DaemonStatus,
         MsgKind::EmuCommand,
+        MsgKind::StageReport,
+        MsgKind::Reference,
     ];
 
     /// The kind's layout.
@@ -227,6 +233,8 @@ impl MsgKind {
             STAGE_STATUS_OFFSET => Some(MsgKind::StageStatus),
             DAEMON_STATUS_OFFSET => Some(MsgKind::DaemonStatus),
             EMU_COMMAND_OFFSET => Some(MsgKind::EmuCommand),
+            STAGE_REPORT_OFFSET => Some(MsgKind::StageReport),
+            REFERENCE_OFFSET => Some(MsgKind::Reference),
             _ => None,
         }
     }
@@ -293,6 +301,10 @@ impl MessageDef {
 pub const SAMPLES_OFFSET: u16 = 0x00;
 /// Id offset of Duty.
 pub const DUTY_OFFSET: u16 = 0x01;
+/// Id offset of StageReport.
+pub const STAGE_REPORT_OFFSET: u16 = 0x02;
+/// Id offset of Reference.
+pub const REFERENCE_OFFSET: u16 = 0x03;
 /// Id offset of StageStatus.
 pub const STAGE_STATUS_OFFSET: u16 = 0x10;
 /// Id offset of DaemonStatus.
@@ -455,8 +467,73 @@ pub mod emu_command {
     ];
 }
 
+/// Signals of StageReport (split topology).
+pub mod stage_report {
+    use super::SignalDef;
+    /// PWM outputs switching.
+    pub const PWM_ACTIVE: SignalDef = SignalDef::flag("pwm_active", 12);
+    /// A stage trip is latched.
+    pub const STAGE_FAULT: SignalDef = SignalDef::flag("stage_fault", 13);
+    /// The stage's PLL is locked.
+    pub const PLL_LOCKED: SignalDef = SignalDef::flag("pll_locked", 14);
+    /// The stage's reference watchdog has fired.
+    pub const REF_TIMEOUT: SignalDef = SignalDef::flag("ref_timeout", 15);
+    /// DC-bus voltage.
+    pub const V_O: SignalDef = SignalDef::scaled("v_o", 16, 16, false, 0.02, 0.0, 0.0, 1310.7, "V");
+    /// Peak of the grid voltage's fundamental (PLL).
+    pub const V1: SignalDef = SignalDef::scaled("v1", 32, 12, false, 0.125, 0.0, 0.0, 511.875, "V");
+    /// Grid frequency (PLL), offset 30 Hz.
+    pub const GRID_FREQ: SignalDef =
+        SignalDef::scaled("grid_freq", 44, 11, false, 0.02, 30.0, 30.0, 70.94, "Hz");
+    /// Largest |i_s| over the report period.
+    pub const IS_PEAK: SignalDef =
+        SignalDef::scaled("is_peak", 55, 9, false, 0.1, 0.0, 0.0, 51.1, "A");
+    /// In table order.
+    pub const SIGNALS: [SignalDef; 10] = [
+        super::CRC,
+        super::COUNTER,
+        PWM_ACTIVE,
+        STAGE_FAULT,
+        PLL_LOCKED,
+        REF_TIMEOUT,
+        V_O,
+        V1,
+        GRID_FREQ,
+        IS_PEAK,
+    ];
+}
+
+/// Signals of Reference (split topology).
+pub mod reference {
+    use super::SignalDef;
+    /// Echo of the answered StageReport frame's alive counter.
+    pub const REPORT_COUNTER: SignalDef = SignalDef::uint("report_counter", 12, 4, 14);
+    /// In-phase (active) current reference amplitude; raw -32768 invalid.
+    pub const IP_REF: SignalDef =
+        SignalDef::scaled("ip_ref", 16, 16, true, 0.001, 0.0, -32.767, 32.767, "A");
+    /// Quadrature (reactive) current reference amplitude; raw -32768 invalid.
+    pub const IQ_REF: SignalDef =
+        SignalDef::scaled("iq_ref", 32, 16, true, 0.001, 0.0, -32.767, 32.767, "A");
+    /// PWM and current loop enable.
+    pub const ENABLE: SignalDef = SignalDef::flag("enable", 48);
+    /// In table order.
+    pub const SIGNALS: [SignalDef; 6] = [
+        super::CRC,
+        super::COUNTER,
+        REPORT_COUNTER,
+        IP_REF,
+        IQ_REF,
+        ENABLE,
+    ];
+}
+
+/// Nominal outer period of the split topology, microseconds (2 kHz = 20 kHz / 10,
+/// what classic CAN at 1 Mbit/s carries); the configured `outer_divider` sets
+/// the real one.
+pub const NOMINAL_OUTER_CYCLE_US: u32 = 500;
+
 /// The message table, indexed by `MsgKind as usize`.
-pub const MESSAGES: [MessageDef; 5] = [
+pub const MESSAGES: [MessageDef; 7] = [
     MessageDef {
         kind: MsgKind::Samples,
         name: "Samples",
@@ -512,6 +589,28 @@ pub const MESSAGES: [MessageDef; 5] = [
         cycle_us: 0,
         signals: &emu_command::SIGNALS,
     },
+    MessageDef {
+        kind: MsgKind::StageReport,
+        name: "StageReport",
+        id_offset: STAGE_REPORT_OFFSET,
+        len: FRAME_LEN,
+        data_id: 0x1A03,
+        sender: "STAGE",
+        receivers: &["VSCD"],
+        cycle_us: NOMINAL_OUTER_CYCLE_US,
+        signals: &stage_report::SIGNALS,
+    },
+    MessageDef {
+        kind: MsgKind::Reference,
+        name: "Reference",
+        id_offset: REFERENCE_OFFSET,
+        len: FRAME_LEN,
+        data_id: 0x1A04,
+        sender: "VSCD",
+        receivers: &["STAGE"],
+        cycle_us: NOMINAL_OUTER_CYCLE_US,
+        signals: &reference::SIGNALS,
+    },
 ];
 
 // The requirements on range and resolution, checked at compile time:
@@ -524,6 +623,20 @@ const _: () = {
     assert!(V_O.factor <= 0.02 && V_O.min <= 0.0 && V_O.max >= 800.0);
     assert!(duty::MODULATION.factor <= 1.0 / 30000.0);
     assert!(duty::MODULATION.min == -1.0 && duty::MODULATION.max == 1.0);
+};
+
+// Split topology: v1 up to 500 V peak at <= 0.125 V, grid_freq 45..65 Hz at
+// <= 0.02 Hz, is_peak to 50 A, current references +-32 A at 1 mA; every raw
+// value of the report's scaled signals is valid, so only the header can fail.
+const _: () = {
+    use stage_report::{GRID_FREQ, IS_PEAK, V_O, V1};
+    assert!(V1.max >= 500.0 && V1.factor <= 0.125);
+    assert!(GRID_FREQ.min <= 45.0 && GRID_FREQ.max >= 65.0 && GRID_FREQ.factor <= 0.02);
+    assert!(IS_PEAK.max >= 50.0);
+    assert!(V_O.raw_max == 65535 && V1.raw_max == 4095);
+    assert!(GRID_FREQ.raw_min == 0 && GRID_FREQ.raw_max == 2047 && IS_PEAK.raw_max == 511);
+    assert!(reference::IP_REF.min <= -32.0 && reference::IP_REF.max >= 32.0);
+    assert!(reference::IP_REF.raw_min == -32767 && reference::IQ_REF.raw_min == -32767);
 };
 
 #[cfg(test)]
@@ -594,6 +707,31 @@ mod tests {
             (emu_command::GRID_SAG.raw_min, emu_command::GRID_SAG.raw_max),
             (-64, 63)
         );
+        assert_eq!(
+            (reference::IP_REF.raw_min, reference::IP_REF.raw_max),
+            (-32767, 32767)
+        );
+        assert_eq!(
+            (
+                stage_report::GRID_FREQ.raw_min,
+                stage_report::GRID_FREQ.raw_max
+            ),
+            (0, 2047)
+        );
+    }
+
+    #[test]
+    fn the_offset_of_grid_freq_applies_both_ways() {
+        let f = stage_report::GRID_FREQ;
+        // 50 Hz = 30 + 1000 x 0.02.
+        assert_eq!(f.raw_from_phys(50.0), (1000, false));
+        assert_eq!(f.phys_from_raw(1000), 50.0);
+        assert_eq!(f.raw_from_phys(30.0), (0, false));
+        assert_eq!(f.raw_from_phys(29.0), (0, true));
+        assert_eq!(f.raw_from_phys(80.0), (2047, true));
+        // NaN goes to the in-range value nearest 0: the 30 Hz minimum.
+        assert_eq!(f.raw_from_phys(f64::NAN), (0, true));
+        assert!((f.phys_from_raw(2047) - 70.94).abs() < 1e-9);
     }
 
     #[test]

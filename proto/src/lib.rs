@@ -52,6 +52,35 @@
 //! | 32    | pwm_enable     | bit    |         | 0/1     |
 //! | 33-63 | reserved       |        |         |         |
 //!
+//! ## StageReport: id base+0x02, data ID 0x1A03, STAGE -> VSCD, once per outer period (split topology)
+//!
+//! In the split topology the stage runs the PLL and the current loop at the
+//! sampling rate and reports every `outer_divider` sampling periods.
+//!
+//! | bits  | signal      | type   | scale | offset | range         | unit |
+//! |-------|-------------|--------|-------|--------|---------------|------|
+//! | 12    | pwm_active  | bit    |       |        | 0/1           |      |
+//! | 13    | stage_fault | bit    |       |        | 0/1 (a stage trip is latched) | |
+//! | 14    | pll_locked  | bit    |       |        | 0/1           |      |
+//! | 15    | ref_timeout | bit    |       |        | 0/1 (the stage's reference watchdog fired) | |
+//! | 16-31 | v_o         | uint16 | 0.02  | 0      | 0..1310.7     | V    |
+//! | 32-43 | v1          | uint12 | 0.125 | 0      | 0..511.875    | V (PLL peak fundamental of v_s) |
+//! | 44-54 | grid_freq   | uint11 | 0.02  | 30     | 30..70.94     | Hz (PLL) |
+//! | 55-63 | is_peak     | uint9  | 0.1   | 0      | 0..51.1       | A (max abs(i_s) over the period) |
+//!
+//! Every raw value of the scaled signals is valid. The alive counter is the
+//! report sequence number; Reference echoes it.
+//!
+//! ## Reference: id base+0x03, data ID 0x1A04, VSCD -> STAGE, one per StageReport (split topology)
+//!
+//! | bits  | signal         | type  | scale | range   | unit |
+//! |-------|----------------|-------|-------|---------|------|
+//! | 12-15 | report_counter | uint4 |       | 0..14 (counter of the answered StageReport) | |
+//! | 16-31 | ip_ref         | int16 | 0.001 | -32.767..32.767 (raw -32768 invalid) | A |
+//! | 32-47 | iq_ref         | int16 | 0.001 | -32.767..32.767 (raw -32768 invalid) | A |
+//! | 48    | enable         | bit   |       | 0/1 (PWM and current loop enabled) | |
+//! | 49-63 | reserved       |       |       |         |      |
+//!
 //! ## StageStatus (base+0x10, 0x1A11, STAGE -> VSCD, RIG) and DaemonStatus (base+0x11, 0x1A12, VSCD -> STAGE, RIG), 100 Hz
 //!
 //! | bits  | StageStatus        | DaemonStatus       | type   |
@@ -86,7 +115,8 @@
 //! - [`e2e`]: per-message receiver classifying frames (Ok, Repeated,
 //!   WrongSequence, WrongCrc, ...) and timeouts from caller-supplied time.
 //! - [`busload`]: worst-case frame lengths, bus load and the highest loop rate
-//!   a classic / FD / virtual bus carries.
+//!   (full topology) or outer rate (split topology) a classic / FD / virtual
+//!   bus carries.
 
 #![forbid(unsafe_code)]
 
@@ -108,8 +138,8 @@ pub use e2e::{E2eConfig, E2eConfigError, E2eCounters, E2eReceiver, E2eStatus};
 pub use frame::{BaseError, CanBase, Counter, Frame};
 pub use layout::{MessageDef, MsgKind, SignalDef};
 pub use msg::{
-    DaemonState, DaemonStatus, Duty, EmuCommand, EmuFault, Faults, Message, Samples, StageState,
-    StageStatus,
+    DaemonState, DaemonStatus, Duty, EmuCommand, EmuFault, Faults, Message, Reference, Samples,
+    StageReport, StageState, StageStatus,
 };
 
 /// The wire format's DBC file (`proto/vsc.dbc`), for tools that export it.

@@ -340,6 +340,65 @@ pub struct EmuCommand {
     pub fault_param: u16,
 }
 
+/// Outer-loop report of a stage that runs its own inner loops (split
+/// topology; STAGE -> VSCD, once per outer period).
+///
+/// The frame's alive counter is the report sequence number; [`Reference`]
+/// echoes it. The default is the all-zero payload: every flag off, every
+/// value at raw 0 (so `grid_freq_hz` is 30 Hz, the wire's offset).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StageReport {
+    /// PWM outputs switching at the end of the report period.
+    pub pwm_active: bool,
+    /// A stage trip is latched (details in [`StageStatus`]).
+    pub stage_fault: bool,
+    /// The stage's PLL is locked to the grid.
+    pub pll_locked: bool,
+    /// The stage's reference watchdog has fired: no valid [`Reference`] in time.
+    pub ref_timeout: bool,
+    /// DC-bus voltage v_o, V (wire: uint16 x 0.02 V, 0..1310.7 V).
+    pub v_o: f64,
+    /// Peak of the grid voltage's fundamental from the stage's PLL, V
+    /// (wire: uint12 x 0.125 V, 0..511.875 V).
+    pub v1: f64,
+    /// Grid frequency from the stage's PLL, Hz (wire: uint11 x 0.02 Hz + 30 Hz,
+    /// 30..70.94 Hz).
+    pub grid_freq_hz: f64,
+    /// Largest |i_s| over the report period, A (wire: uint9 x 0.1 A, 0..51.1 A).
+    pub is_peak: f64,
+}
+
+impl Default for StageReport {
+    fn default() -> Self {
+        StageReport {
+            pwm_active: false,
+            stage_fault: false,
+            pll_locked: false,
+            ref_timeout: false,
+            v_o: 0.0,
+            v1: 0.0,
+            grid_freq_hz: crate::layout::stage_report::GRID_FREQ.offset,
+            is_peak: 0.0,
+        }
+    }
+}
+
+/// Current reference for a stage that runs its own inner loops (split
+/// topology; VSCD -> STAGE, one per received [`StageReport`]).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Reference {
+    /// Alive counter of the StageReport frame this reference answers.
+    pub report_counter: Counter,
+    /// Peak of the in-phase (active) line-current reference, A
+    /// (wire: int16 x 0.001 A, -32.767..32.767 A; raw -32768 invalid).
+    pub ip_ref: f64,
+    /// Peak of the quadrature (reactive) line-current reference, A
+    /// (wire: int16 x 0.001 A, -32.767..32.767 A; raw -32768 invalid).
+    pub iq_ref: f64,
+    /// Enable PWM and the stage's current loop; when false the stage gates off.
+    pub enable: bool,
+}
+
 /// Any vsc message.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Message {
@@ -353,6 +412,10 @@ pub enum Message {
     DaemonStatus(DaemonStatus),
     /// See [`EmuCommand`].
     EmuCommand(EmuCommand),
+    /// See [`StageReport`].
+    StageReport(StageReport),
+    /// See [`Reference`].
+    Reference(Reference),
 }
 
 macro_rules! into_message {
@@ -364,7 +427,15 @@ macro_rules! into_message {
         }
     )+};
 }
-into_message!(Samples, Duty, StageStatus, DaemonStatus, EmuCommand);
+into_message!(
+    Samples,
+    Duty,
+    StageStatus,
+    DaemonStatus,
+    EmuCommand,
+    StageReport,
+    Reference
+);
 
 #[cfg(test)]
 mod tests {

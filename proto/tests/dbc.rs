@@ -13,7 +13,7 @@ use can_dbc::{
 use vsc_proto::layout::{FAULTS_START, MESSAGES, MessageDef};
 use vsc_proto::{
     CanBase, Counter, DBC, DaemonState, DaemonStatus, Duty, EmuCommand, EmuFault, Faults, Frame,
-    MsgKind, Samples, StageState, StageStatus, encode,
+    MsgKind, Reference, Samples, StageReport, StageState, StageStatus, encode,
 };
 
 fn parse() -> Dbc {
@@ -384,4 +384,78 @@ fn dbc_driven_decoder_reads_what_the_codec_wrote() {
             ("fault_param", 5.0),
         ],
     );
+
+    let r = StageReport {
+        pwm_active: true,
+        stage_fault: false,
+        pll_locked: true,
+        ref_timeout: true,
+        v_o: 398.46,
+        v1: 324.9,
+        grid_freq_hz: 49.87, // the 30 Hz offset must be applied by the DBC decoder
+        is_peak: 13.7,
+    };
+    let f = encode(&r, Counter::new(9).expect("valid"), base).frame;
+    check_against_dbc(
+        &dbc,
+        &f,
+        &[
+            ("crc", crc_of(&f)),
+            ("counter", 9.0),
+            ("pwm_active", 1.0),
+            ("stage_fault", 0.0),
+            ("pll_locked", 1.0),
+            ("ref_timeout", 1.0),
+            ("v_o", r.v_o),
+            ("v1", r.v1),
+            ("grid_freq", r.grid_freq_hz),
+            ("is_peak", r.is_peak),
+        ],
+    );
+
+    let q = Reference {
+        report_counter: Counter::new(9).expect("valid"),
+        ip_ref: -7.654, // the signed signal's sign bit set
+        iq_ref: 0.321,
+        enable: true,
+    };
+    let f = encode(&q, Counter::new(3).expect("valid"), base).frame;
+    check_against_dbc(
+        &dbc,
+        &f,
+        &[
+            ("crc", crc_of(&f)),
+            ("counter", 3.0),
+            ("report_counter", 9.0),
+            ("ip_ref", q.ip_ref),
+            ("iq_ref", q.iq_ref),
+            ("enable", 1.0),
+        ],
+    );
+}
+
+#[test]
+fn split_topology_messages_have_the_planned_ids_and_data_ids() {
+    let dbc = parse();
+    for (name, id, data_id, sender) in [
+        ("StageReport", 0x102u16, 6659i64, "STAGE"),
+        ("Reference", 0x103, 6660, "VSCD"),
+    ] {
+        let msg = dbc
+            .messages
+            .iter()
+            .find(|m| m.name == name)
+            .unwrap_or_else(|| panic!("{name} missing from the DBC"));
+        assert_eq!(msg.id, MessageId::Standard(id), "{name} id");
+        assert_eq!(msg.transmitter.as_deref(), Some(sender), "{name} sender");
+        assert_eq!(
+            attr_int(&dbc, msg.id, "E2E_DataID"),
+            data_id,
+            "{name} data ID"
+        );
+    }
+    let grid_freq = dbc
+        .signal_by_name(MessageId::Standard(0x102), "grid_freq")
+        .expect("StageReport.grid_freq in the DBC");
+    assert_eq!((grid_freq.factor, grid_freq.offset), (0.02, 30.0));
 }

@@ -223,3 +223,67 @@ fn defects_are_reported_in_order() {
         })
     );
 }
+
+/// The split-topology kinds are in the set every property above draws from,
+/// and their own value checks come after the header checks.
+#[test]
+fn split_topology_kinds_are_fuzzed_and_checked_in_order() {
+    assert!(MsgKind::ALL.contains(&MsgKind::StageReport));
+    assert!(MsgKind::ALL.contains(&MsgKind::Reference));
+    let b = CanBase::DEFAULT;
+    assert_eq!(kind_by_offset(0x102, b), Some(MsgKind::StageReport));
+    assert_eq!(kind_by_offset(0x103, b), Some(MsgKind::Reference));
+
+    // Every StageReport payload with a valid header decodes: all raw values
+    // of its scaled signals are in range.
+    let data = with_crc(
+        MsgKind::StageReport,
+        [0, 0x0E, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF],
+        true,
+    );
+    let got = decode(
+        &Frame {
+            id: 0x102,
+            len: 8,
+            data,
+        },
+        b,
+    );
+    let Ok(vsc_proto::Message::StageReport(r)) = got else {
+        panic!("all-ones StageReport payload: {got:?}");
+    };
+    assert_eq!((r.v_o, r.v1), (1310.7, 511.875));
+    assert!((r.grid_freq_hz - 70.94).abs() < 1e-9 && (r.is_peak - 51.1).abs() < 1e-9);
+
+    // A Reference with ip_ref raw -32768: the CRC is checked first, then the value.
+    let raw = [0, 0x00, 0x00, 0x80, 0, 0, 0, 0];
+    assert!(matches!(
+        decode(
+            &Frame {
+                id: 0x103,
+                len: 8,
+                data: with_crc(MsgKind::Reference, raw, false)
+            },
+            b
+        ),
+        Err(DecodeError::BadCrc {
+            kind: MsgKind::Reference,
+            ..
+        })
+    ));
+    assert_eq!(
+        decode(
+            &Frame {
+                id: 0x103,
+                len: 8,
+                data: with_crc(MsgKind::Reference, raw, true)
+            },
+            b
+        ),
+        Err(DecodeError::InvalidValue {
+            kind: MsgKind::Reference,
+            signal: "ip_ref",
+            raw: -32768
+        })
+    );
+}

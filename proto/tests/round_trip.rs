@@ -2,10 +2,13 @@
 //! robustness on arbitrary input.
 
 use proptest::prelude::*;
-use vsc_proto::layout::{SignalDef, daemon_status, duty, emu_command, samples, stage_status};
+use vsc_proto::layout::{
+    SignalDef, daemon_status, duty, emu_command, reference, samples, stage_report, stage_status,
+};
 use vsc_proto::{
     CanBase, Counter, DaemonState, DaemonStatus, DecodeError, Duty, EmuCommand, EmuFault, Faults,
-    Frame, Message, MsgKind, Samples, StageState, StageStatus, crc::e2e_crc, decode, encode,
+    Frame, Message, MsgKind, Reference, Samples, StageReport, StageState, StageStatus,
+    crc::e2e_crc, decode, encode,
 };
 
 fn range(s: &SignalDef) -> std::ops::RangeInclusive<f64> {
@@ -95,6 +98,44 @@ proptest! {
         prop_assert_eq!((d.load_connect, d.fault, d.fault_param), (load_connect, fault, fault_param));
     }
 
+    #[test]
+    fn stage_report_round_trip(
+        pwm_active: bool, stage_fault: bool, pll_locked: bool, ref_timeout: bool,
+        v_o in range(&stage_report::V_O), v1 in range(&stage_report::V1),
+        f in range(&stage_report::GRID_FREQ), ip in range(&stage_report::IS_PEAK),
+        c in counter(), b in base(),
+    ) {
+        let r = StageReport { pwm_active, stage_fault, pll_locked, ref_timeout, v_o, v1, grid_freq_hz: f, is_peak: ip };
+        let e = encode(&r, c, b);
+        prop_assert!(!e.saturated.any());
+        prop_assert_eq!(e.frame.id, b.get() + 0x02);
+        prop_assert_eq!(e.frame.counter(), c.get());
+        let Message::StageReport(d) = decoded(&e.frame, b) else { panic!("kind") };
+        prop_assert!(close(&stage_report::V_O, d.v_o, v_o), "v_o {} -> {}", v_o, d.v_o);
+        prop_assert!(close(&stage_report::V1, d.v1, v1), "v1 {} -> {}", v1, d.v1);
+        prop_assert!(close(&stage_report::GRID_FREQ, d.grid_freq_hz, f), "grid_freq {} -> {}", f, d.grid_freq_hz);
+        prop_assert!(close(&stage_report::IS_PEAK, d.is_peak, ip), "is_peak {} -> {}", ip, d.is_peak);
+        prop_assert_eq!(
+            (d.pwm_active, d.stage_fault, d.pll_locked, d.ref_timeout),
+            (pwm_active, stage_fault, pll_locked, ref_timeout)
+        );
+    }
+
+    #[test]
+    fn reference_round_trip(
+        ip in range(&reference::IP_REF), iq in range(&reference::IQ_REF), enable: bool,
+        echo in counter(), c in counter(), b in base(),
+    ) {
+        let r = Reference { report_counter: echo, ip_ref: ip, iq_ref: iq, enable };
+        let e = encode(&r, c, b);
+        prop_assert!(!e.saturated.any());
+        prop_assert_eq!(e.frame.id, b.get() + 0x03);
+        let Message::Reference(d) = decoded(&e.frame, b) else { panic!("kind") };
+        prop_assert!(close(&reference::IP_REF, d.ip_ref, ip), "ip_ref {} -> {}", ip, d.ip_ref);
+        prop_assert!(close(&reference::IQ_REF, d.iq_ref, iq), "iq_ref {} -> {}", iq, d.iq_ref);
+        prop_assert_eq!((d.report_counter, d.enable), (echo, enable));
+    }
+
     /// Out-of-range and NaN inputs saturate to the nearest limit and are flagged.
     #[test]
     fn out_of_range_saturates_and_is_flagged(
@@ -115,6 +156,16 @@ proptest! {
         let Message::Duty(d) = decoded(&e.frame, CanBase::DEFAULT) else { panic!("kind") };
         let want = if nan { 0.0 } else if side { 1.0 } else { -1.0 };
         prop_assert!(close(&duty::MODULATION, d.modulation, want));
+
+        // A signal with an offset: NaN goes to its minimum (30 Hz, nearest 0).
+        let g = stage_report::GRID_FREQ;
+        let hz = if nan { f64::NAN } else if side { g.max + over } else { g.min - over };
+        let e = encode(&StageReport { grid_freq_hz: hz, ..StageReport::default() }, Counter::ZERO, CanBase::DEFAULT);
+        prop_assert!(e.saturated.contains(&g));
+        prop_assert!(!e.saturated.contains(&stage_report::IS_PEAK));
+        let Message::StageReport(d) = decoded(&e.frame, CanBase::DEFAULT) else { panic!("kind") };
+        let want = if side && !nan { g.max } else { g.min };
+        prop_assert!(close(&g, d.grid_freq_hz, want), "{} -> {}", hz, d.grid_freq_hz);
     }
 
     /// Arbitrary ids, lengths and bytes: decode returns, never panics.
