@@ -101,6 +101,7 @@ pub fn run(
         },
         pwm_timeout_ns: pwm_timeout_ns.max(1),
         status_period_ns: 10_000_000,
+        topology: vsc_emu::Topology::Full,
     };
     let mut emulator = Emulator::new(&emu_cfg).map_err(SessionError::Emulator)?;
     let emu_stop = Arc::new(AtomicBool::new(false));

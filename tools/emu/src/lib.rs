@@ -101,6 +101,38 @@
 //! `grid_sag` is signed: the grid runs at `1 - grid_sag` of nominal, a
 //! negative value is a swell (up to 164 %).
 //!
+//! # Split topology ([`Topology::Split`])
+//!
+//! The stage runs the [`vsc_stage::Stage`] crate, exactly what a rig's
+//! firmware runs: per period k the plant is sampled at `t_k` (stuck sensors
+//! applied), `Stage::tick` runs on the sample, its duty drives the plant in
+//! period k + 1 (the same one-period delay as the full topology); on its
+//! report ticks (every `report_divider` periods, the first period is one)
+//! the `StageReport` is sent, then `StageStatus` when due. Received
+//! `Reference` and `DaemonStatus` frames go to `Stage::on_frame` (a
+//! Reference applies from the next tick); `Duty` frames are ignored
+//! (counted in [`EmuStats::other_frames`]). The PWM watchdog is the
+//! stage's own reference watchdog (`ref_timeout_ticks`, on its tick count),
+//! the overcurrent trip its own trip on its tick.
+//!
+//! - Lockstep: after a report period k the emulator waits (answer wait)
+//!   for the Reference whose `report_counter` echoes the report's alive
+//!   counter and that the stage accepts; the periods between reports do
+//!   not wait (one poll of the bus each). An unanswered report counts on
+//!   the stage's watchdog as in the full topology: `max(report_divider Ts,
+//!   answer_wait)` for that report period (`Stage::elapse_watchdog` adds
+//!   the difference); a withheld report counts plant time only.
+//! - Realtime: the fixed-rate clock as in the full topology; References
+//!   apply from the tick after they arrive.
+//!
+//! The fault selectors act on the stage's frames: `drop_samples`,
+//! `corrupt_crc`, `freeze_counter` (the previous report's counter) and
+//! `delay_samples` on the StageReports, `bus_off` on StageReport and
+//! StageStatus; `short_circuit` lets the stage's own overcurrent trip act
+//! on its tick; `overvoltage_trip` (the emulator's) gates the bridge and
+//! sets `stage_fault` in the reports; `pwm_stuck`, `grid_loss`,
+//! `stuck_sensor` as in the full topology.
+//!
 //! # Load sequence
 //!
 //! [`sequence`] plays timed `EmuCommand`s (the paper's load connection and
@@ -121,12 +153,13 @@ use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use vsc_bus::{Bus, BusError, Frame, RxFrame, monotonic_ns};
-use vsc_control::Duty as PlantDuty;
+use vsc_control::{Duty as PlantDuty, Samples as CtlSamples};
 use vsc_plant::{Event, Load, Plant, PlantError, PlantParams, Schedule};
 use vsc_proto::{
     CanBase, Counter, DaemonState, Duty, E2eConfig, E2eCounters, E2eReceiver, EmuCommand, EmuFault,
     Faults, Message, MsgKind, Samples, StageState, StageStatus, decode, encode,
 };
+pub use vsc_stage::{Stage, StageCounters, StageError, StageParams};
 
 /// Largest accepted jump of the `Duty` alive counter (up to 2 lost frames).
 pub const DUTY_MAX_DELTA: u8 = 3;
@@ -151,6 +184,20 @@ pub enum EmuClock {
     Lockstep,
 }
 
+/// Which side closes which loop (see the crate documentation).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub enum Topology {
+    /// `Samples` out every period, `Duty` in: the controller runs every loop.
+    #[default]
+    Full,
+    /// The stage runs [`vsc_stage::Stage`] (PLL, current loop, trips,
+    /// reference watchdog): `StageReport` out every `report_divider`
+    /// periods, `Reference` in. Its `base` is replaced by
+    /// [`EmuConfig::base`]; its `f_sample_hz` must be the plant's sampling
+    /// rate.
+    Split(StageParams),
+}
+
 /// Emulator settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EmuConfig {
@@ -168,6 +215,8 @@ pub struct EmuConfig {
     pub pwm_timeout_ns: u64,
     /// `StageStatus` period \[ns\] of plant time (0 = never sent).
     pub status_period_ns: u64,
+    /// Full (default) or split topology.
+    pub topology: Topology,
 }
 
 impl EmuConfig {
@@ -183,17 +232,28 @@ impl EmuConfig {
             clock: EmuClock::Lockstep,
             pwm_timeout_ns: 1_000_000,
             status_period_ns: 10_000_000,
+            topology: Topology::Full,
         }
     }
 }
 
 /// What the emulator did.
+///
+/// Split topology: the `duty_*` and `stale_duty` counters count
+/// `Reference` frames (as the stage judged them), `pwm_timeouts` the
+/// stage's watchdog expiries, and the `samples_*` fault counters the
+/// `StageReport`s the faults acted on; [`EmuStats::stage`] has the stage's
+/// own counters.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct EmuStats {
     /// Sampling periods run (plant steps).
     pub periods: u64,
     /// `Samples` frames sent.
     pub samples_sent: u64,
+    /// Split: `StageReport` frames sent.
+    pub reports_sent: u64,
+    /// Split: the stage's counters (zero in the full topology).
+    pub stage: StageCounters,
     /// `StageStatus` frames sent.
     pub status_sent: u64,
     /// Valid `Duty` frames received (E2E usable and decodable).
@@ -260,6 +320,24 @@ pub enum EmuError {
     /// The PWM watchdog timeout must be positive.
     #[error("pwm_timeout_ns must be > 0")]
     ZeroPwmTimeout,
+    /// Split topology: the stage refused its parameters.
+    #[error("stage: {name} = {value} is out of range: accepted {range}")]
+    Stage {
+        /// Parameter name (as in [`StageParams`]).
+        name: &'static str,
+        /// The value given.
+        value: f64,
+        /// Accepted range.
+        range: &'static str,
+    },
+    /// Split topology: the stage's base rate is not the plant's sampling rate.
+    #[error("stage f_sample_hz {stage_hz} differs from the plant's sampling rate {plant_hz} Hz")]
+    StageRate {
+        /// The stage's `inner.f_sample_hz`.
+        stage_hz: f64,
+        /// `1 / plant.sampling_period_s()`.
+        plant_hz: f64,
+    },
     /// A fault parameter outside the selector's range (`stuck_sensor` > 2).
     #[error("fault_param {param} is not valid for {fault}")]
     BadFaultParam {
@@ -337,6 +415,24 @@ pub struct Emulator {
     delayed: VecDeque<(Frame, u64)>,
     stop_requested: bool,
     stats: EmuStats,
+    /// Split topology: the stage firmware.
+    stage: Option<Stage>,
+    /// Split: alive counter of the last `StageReport` sent.
+    last_report_sent: Option<Counter>,
+}
+
+impl From<StageError> for EmuError {
+    fn from(e: StageError) -> EmuError {
+        let (name, value, range) = match e {
+            StageError::OutOfRange { name, value, range } => (name, value, range),
+            StageError::Inner(vsc_control::controller::ControlError::OutOfRange {
+                name,
+                value,
+                range,
+            }) => (name, value, range),
+        };
+        EmuError::Stage { name, value, range }
+    }
 }
 
 const PWM_OFF: PlantDuty = PlantDuty {
@@ -359,6 +455,20 @@ impl Emulator {
         // Commands come on change: any counter jump is fine and they never time out.
         let cmd_cfg =
             E2eConfig::new(Counter::MAX, u64::MAX).map_err(|_| EmuError::ZeroPwmTimeout)?;
+        let stage = match cfg.topology {
+            Topology::Full => None,
+            Topology::Split(p) => {
+                let plant_hz = 1.0 / ts_s;
+                let stage_hz = p.inner.f_sample_hz;
+                if !((stage_hz - plant_hz).abs() <= 1e-6 * plant_hz) {
+                    return Err(EmuError::StageRate { stage_hz, plant_hz });
+                }
+                Some(Stage::new(&StageParams {
+                    base: cfg.base,
+                    ..p
+                })?)
+            }
+        };
         let status_every = if cfg.status_period_ns == 0 {
             0
         } else {
@@ -406,6 +516,8 @@ impl Emulator {
                 max_vo_v: cfg.vo0_v,
                 ..EmuStats::default()
             },
+            stage,
+            last_report_sent: None,
         })
     }
 
@@ -419,12 +531,41 @@ impl Emulator {
         let mut s = self.stats;
         s.duty_e2e = *self.duty_rx.counters();
         s.plant_time_s = self.plant.time();
+        if let Some(st) = &self.stage {
+            let c = st.counters();
+            s.stage = c;
+            s.duty_ok = c.refs_ok;
+            s.duty_bad = c.refs_bad;
+            s.stale_duty = c.refs_stale;
+            s.pwm_timeouts = c.watchdog_expiries;
+        }
         s
     }
 
-    /// Active stage fault bits.
+    /// Active stage fault bits (split: the stage's own and the emulator's).
     pub fn faults(&self) -> Faults {
-        self.faults
+        match &self.stage {
+            Some(st) => self.faults | st.status().faults,
+            None => self.faults,
+        }
+    }
+
+    /// Split topology: the stage (None in the full topology).
+    pub fn stage(&self) -> Option<&Stage> {
+        self.stage.as_ref()
+    }
+
+    /// The duty the bridge gets in the next period (the one chosen so far).
+    pub fn next_duty(&self) -> PlantDuty {
+        self.applied()
+    }
+
+    /// Applies `c` now as if it had been received (outside the command
+    /// stream's E2E): acts from the next period, counted in
+    /// [`EmuStats::commands_applied`] or `commands_rejected`. For tests
+    /// that place commands on exact samples in either topology.
+    pub fn command(&mut self, c: &EmuCommand) -> Result<(), EmuError> {
+        self.count_command(c)
     }
 
     /// Sampling period \[ns\].
@@ -487,6 +628,10 @@ impl Emulator {
         self.stop_requested = false;
         while left > 0 && !stop.load(Ordering::Relaxed) && !self.stop_requested {
             left -= 1;
+            if self.stage.is_some() {
+                self.split_period(bus, stop, &mut next_boundary)?;
+                continue;
+            }
             if self.clock == EmuClock::Realtime {
                 self.choose_realtime_duty(monotonic_ns());
             }
@@ -497,20 +642,244 @@ impl Emulator {
             match self.clock {
                 EmuClock::Lockstep if answerable => self.wait_answer(bus, stop)?,
                 EmuClock::Lockstep => self.skip_answer(bus)?,
-                EmuClock::Realtime => {
-                    next_boundary += self.ts_ns;
-                    self.receive_until(bus, next_boundary)?;
-                    let now = monotonic_ns();
-                    if now >= next_boundary + self.ts_ns {
-                        let missed = (now - next_boundary) / self.ts_ns;
-                        self.stats.overruns += missed;
-                        next_boundary += missed * self.ts_ns;
-                    }
-                }
+                EmuClock::Realtime => self.realtime_boundary(bus, &mut next_boundary)?,
             }
         }
         self.stats.wall_ns += monotonic_ns().saturating_sub(t_start);
         Ok(self.stats())
+    }
+
+    /// Realtime: receives until the next period boundary; a boundary passed
+    /// by more than a period is counted and skipped.
+    fn realtime_boundary<B: Bus>(
+        &mut self,
+        bus: &mut B,
+        next_boundary: &mut u64,
+    ) -> Result<(), EmuError> {
+        *next_boundary += self.ts_ns;
+        self.receive_until(bus, *next_boundary)?;
+        let now = monotonic_ns();
+        if now >= *next_boundary + self.ts_ns {
+            let missed = (now - *next_boundary) / self.ts_ns;
+            self.stats.overruns += missed;
+            *next_boundary += missed * self.ts_ns;
+        }
+        Ok(())
+    }
+
+    /// Split topology, one period k: the stage's tick on sample k (its duty
+    /// is for period k + 1), the StageReport when it produces one (as the
+    /// injected faults allow) and `StageStatus` when due, the plant step
+    /// with the duty of tick k - 1, then the frames: lockstep waits for the
+    /// Reference answering the report, realtime receives until the boundary.
+    fn split_period<B: Bus>(
+        &mut self,
+        bus: &mut B,
+        stop: &AtomicBool,
+        next_boundary: &mut u64,
+    ) -> Result<(), EmuError> {
+        let s = self.plant.sample();
+        if s.v_o > self.stats.max_vo_v {
+            self.stats.max_vo_v = s.v_o;
+        }
+        let [st_vs, st_is, st_vo] = self.inj.stuck_sensor;
+        let meas = CtlSamples {
+            v_s: st_vs.unwrap_or(s.v_s),
+            i_s: st_is.unwrap_or(s.i_s),
+            v_o: st_vo.unwrap_or(s.v_o),
+        };
+        let Some(stage) = self.stage.as_mut() else {
+            return Ok(());
+        };
+        let out = stage.tick(&meas);
+        let next = if self.tripped { PWM_OFF } else { out.duty };
+        let reported = out.report.is_some();
+        let answerable = self.send_stage_frames(bus, stop, out.report, next)?;
+        self.plant.step(self.applied(), self.ts_s);
+        self.stats.periods += 1;
+        self.tick();
+        // A command handled while a delayed report was held may have tripped.
+        self.pending = if self.tripped { PWM_OFF } else { out.duty };
+        match self.clock {
+            EmuClock::Lockstep if answerable => self.wait_reference(bus, stop)?,
+            EmuClock::Lockstep => {
+                while let Some(rx) = self.rx(bus.try_recv())? {
+                    self.handle(&rx);
+                    if self.stop_requested {
+                        break;
+                    }
+                }
+                if reported {
+                    // Withheld: no answer can come; plant time runs on the
+                    // stage's watchdog by itself.
+                    self.stats.unanswered_periods += 1;
+                }
+            }
+            EmuClock::Realtime => self.realtime_boundary(bus, next_boundary)?,
+        }
+        Ok(())
+    }
+
+    /// Split: sends the stage's report (faults applied) and `StageStatus`
+    /// when due; true when a Reference can answer the report.
+    fn send_stage_frames<B: Bus>(
+        &mut self,
+        bus: &mut B,
+        stop: &AtomicBool,
+        report: Option<Frame>,
+        next: PlantDuty,
+    ) -> Result<bool, EmuError> {
+        let status_due =
+            self.status_every > 0 && self.stats.periods.is_multiple_of(self.status_every);
+        if report.is_some() {
+            self.answered = false;
+            self.expect_answer = false;
+        }
+        if self.inj.bus_off_periods > 0 {
+            self.stats.bus_off_frames += u64::from(report.is_some()) + u64::from(status_due);
+            return Ok(false);
+        }
+        let mut answerable = false;
+        if let Some(mut frame) = report {
+            let stuck = self.inj.pwm_stuck_periods > 0;
+            if self.tripped || stuck {
+                // What the emulated hardware overrides: the bridge's real
+                // state and the emulator's own trip.
+                if let Ok(Message::StageReport(mut r)) = decode(&frame, self.base) {
+                    r.stage_fault |= self.tripped;
+                    r.pwm_active = if stuck {
+                        self.stuck_duty.enable
+                    } else {
+                        next.enable
+                    };
+                    let c = Counter::new(frame.counter()).unwrap_or(Counter::ZERO);
+                    frame = encode(&r, c, self.base).frame;
+                }
+            }
+            if self.inj.drop_samples > 0 {
+                self.inj.drop_samples -= 1;
+                self.stats.samples_dropped += 1;
+            } else {
+                answerable = true;
+                if self.inj.freeze_counter > 0
+                    && let Some(prev) = self.last_report_sent
+                    && let Ok(Message::StageReport(r)) = decode(&frame, self.base)
+                {
+                    self.inj.freeze_counter -= 1;
+                    self.stats.samples_repeated += 1;
+                    frame = encode(&r, prev, self.base).frame;
+                    answerable = false;
+                } else {
+                    self.last_report_sent = Counter::new(frame.counter());
+                }
+                if self.inj.corrupt_crc > 0 {
+                    self.inj.corrupt_crc -= 1;
+                    frame.data[0] ^= 0x01;
+                    self.stats.samples_corrupted += 1;
+                }
+                self.send_delayable(bus, stop, frame)?;
+                self.stats.reports_sent += 1;
+            }
+        }
+        if status_due && let Some(st) = &self.stage {
+            let ss = st.status();
+            let state = if self.tripped || ss.state == StageState::Fault {
+                StageState::Fault
+            } else if self.applied().enable {
+                StageState::Running
+            } else {
+                StageState::Standby
+            };
+            let msg = StageStatus {
+                state,
+                faults: ss.faults | self.faults,
+                ..ss
+            };
+            let enc = encode(&msg, self.status_counter, self.base);
+            self.status_counter = self.status_counter.next();
+            self.send(bus, &enc.frame)?;
+            self.stats.status_sent += 1;
+        }
+        self.expect_answer = answerable;
+        Ok(answerable)
+    }
+
+    /// Sends `frame` now, or after the `delay_samples` delay (lockstep:
+    /// held, receiving meanwhile; realtime: queued).
+    fn send_delayable<B: Bus>(
+        &mut self,
+        bus: &mut B,
+        stop: &AtomicBool,
+        frame: Frame,
+    ) -> Result<(), EmuError> {
+        if self.inj.delay_ns == 0 {
+            return self.send(bus, &frame);
+        }
+        self.stats.samples_delayed += 1;
+        let due = monotonic_ns().saturating_add(self.inj.delay_ns);
+        match self.clock {
+            EmuClock::Lockstep => {
+                self.hold(bus, stop, due)?;
+                self.send(bus, &frame)
+            }
+            EmuClock::Realtime => {
+                if self.delayed.len() < DELAY_QUEUE {
+                    self.delayed.push_back((frame, due));
+                } else {
+                    self.stats.delay_overflow += 1;
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// Split, lockstep: receives until the Reference answering the last
+    /// report or the answer wait ends. Unanswered, the wait counts on the
+    /// stage's watchdog as the full topology's does: the report period
+    /// counts `max(report_divider Ts, answer_wait)`.
+    fn wait_reference<B: Bus>(&mut self, bus: &mut B, stop: &AtomicBool) -> Result<(), EmuError> {
+        let deadline = monotonic_ns().saturating_add(self.answer_wait_ns);
+        loop {
+            let now = monotonic_ns();
+            if now >= deadline {
+                break;
+            }
+            let slice_end = deadline.min(now.saturating_add(STOP_POLL_NS));
+            match self.rx(bus.recv_until(slice_end))? {
+                Some(rx) => {
+                    self.handle(&rx);
+                    if self.answered || self.stop_requested {
+                        return Ok(());
+                    }
+                }
+                None if stop.load(Ordering::Relaxed) => return Ok(()),
+                None => {}
+            }
+        }
+        self.stats.unanswered_periods += 1;
+        let wait_ticks = self.answer_wait_ns.div_ceil(self.ts_ns);
+        if let Some(st) = self.stage.as_mut() {
+            let divider = u64::from(st.report_divider());
+            let extra = wait_ticks.saturating_sub(divider);
+            st.elapse_watchdog(u32::try_from(extra).unwrap_or(u32::MAX));
+        }
+        Ok(())
+    }
+
+    /// Split: a Reference goes to the stage; it answers the last report
+    /// when the stage accepted it and it echoes that report's counter.
+    fn handle_reference(&mut self, rx: &RxFrame) {
+        let Some(st) = self.stage.as_mut() else {
+            self.stats.other_frames += 1;
+            return;
+        };
+        let before = st.counters();
+        st.on_frame(&rx.frame);
+        let after = st.counters();
+        let fresh = after.refs_ok > before.refs_ok && after.refs_stale == before.refs_stale;
+        if fresh && self.expect_answer {
+            self.answered = true;
+        }
     }
 
     fn stage_state(&self) -> StageState {
@@ -876,9 +1245,13 @@ impl Emulator {
 
     fn handle(&mut self, rx: &RxFrame) {
         match self.base.kind_of(rx.frame.id) {
-            Some(MsgKind::Duty) => self.handle_duty(rx),
+            Some(MsgKind::Duty) if self.stage.is_none() => self.handle_duty(rx),
+            Some(MsgKind::Reference) if self.stage.is_some() => self.handle_reference(rx),
             Some(MsgKind::EmuCommand) => self.handle_command(rx),
             Some(MsgKind::DaemonStatus) => {
+                if let Some(st) = self.stage.as_mut() {
+                    st.on_frame(&rx.frame);
+                }
                 if let Ok(Message::DaemonStatus(d)) = decode(&rx.frame, self.base)
                     && d.state == DaemonState::Shutdown
                 {
@@ -932,6 +1305,10 @@ impl Emulator {
             self.stats.commands_rejected += 1;
             return;
         };
+        let _ = self.count_command(&c);
+    }
+
+    fn count_command(&mut self, c: &EmuCommand) -> Result<(), EmuError> {
         if let Some(n) = self
             .stats
             .fault_commands
@@ -939,10 +1316,12 @@ impl Emulator {
         {
             *n += 1;
         }
-        match self.apply_command(&c) {
+        let r = self.apply_command(c);
+        match r {
             Ok(()) => self.stats.commands_applied += 1,
             Err(_) => self.stats.commands_rejected += 1,
         }
+        r
     }
 
     /// Applies a command; on error nothing has changed.

@@ -11,14 +11,19 @@
 //! through the codec exactly as the bus carries them: an emulator in
 //! lockstep over any bus must produce exactly these `Samples` frames.
 //!
+//! [`run_outer_peer`] is the split topology's counterpart: it answers each
+//! `StageReport` with the `Reference` a [`vsc_control::OuterLoop`]
+//! computes from the report's v_o and V1 (enabling once the stage's PLL
+//! reports lock), echoing the report's alive counter.
+//!
 //! These allocate (logs); they are test tools, not RT code.
 
 use vsc_bus::{Bus, BusError, Frame, monotonic_ns};
-use vsc_control::{Controller, Duty as PlantDuty, Samples as CtlSamples};
+use vsc_control::{Controller, CurrentRefs, Duty as PlantDuty, OuterLoop, Samples as CtlSamples};
 use vsc_plant::{Event, Load, Plant, PlantError, PlantParams, Schedule};
 use vsc_proto::{
     CanBase, Counter, Duty, E2eConfig, E2eCounters, E2eReceiver, E2eStatus, EmuCommand, Message,
-    MsgKind, Samples, decode, encode,
+    MsgKind, Reference, Samples, StageReport, decode, encode,
 };
 
 /// An `EmuCommand` to send so that it acts before `Samples` number `at_sample`
@@ -265,4 +270,113 @@ pub fn reference_frames(
         counter = counter.next();
     }
     Ok(out)
+}
+
+/// Behaviour of [`run_outer_peer`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct OuterPeerConfig {
+    /// CAN id base.
+    pub base: CanBase,
+    /// Return after this many `StageReport`s.
+    pub max_reports: u64,
+    /// Answer reports with index < this (`u64::MAX`: always).
+    pub answer_below: u64,
+    /// Return when no frame arrives for this long \[ns\].
+    pub idle_timeout_ns: u64,
+}
+
+impl OuterPeerConfig {
+    /// Answer every one of `max_reports` reports, 2 s idle timeout.
+    pub fn new(base: CanBase, max_reports: u64) -> Self {
+        Self {
+            base,
+            max_reports,
+            answer_below: u64::MAX,
+            idle_timeout_ns: 2_000_000_000,
+        }
+    }
+}
+
+/// What [`run_outer_peer`] saw.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct OuterLog {
+    /// Every `StageReport` decoded, in order.
+    pub reports: Vec<StageReport>,
+    /// E2E class of every frame under the `StageReport` id.
+    pub e2e_status: Vec<E2eStatus>,
+    /// The references sent, in order.
+    pub refs: Vec<CurrentRefs>,
+    /// `Reference` frames sent.
+    pub refs_sent: u64,
+    /// Frames other than `StageReport` (e.g. `StageStatus`).
+    pub other_frames: u64,
+    /// Index of the first report with `pll_locked`, once enabled.
+    pub enabled_at: Option<u64>,
+    /// `true` = `max_reports` reached, `false` = idle.
+    pub completed: bool,
+}
+
+/// Answers `StageReport`s on `bus` with `outer`'s references (see the
+/// module documentation). Enable is latched once a report says the PLL is
+/// locked; before that the loop is held reset and the references are 0.
+pub fn run_outer_peer<B: Bus>(
+    bus: &mut B,
+    outer: &mut OuterLoop,
+    cfg: &OuterPeerConfig,
+) -> Result<OuterLog, BusError> {
+    let cap = usize::try_from(cfg.max_reports.min(1 << 20)).unwrap_or(0);
+    let mut log = OuterLog {
+        reports: Vec::with_capacity(cap),
+        e2e_status: Vec::with_capacity(cap),
+        refs: Vec::with_capacity(cap),
+        ..OuterLog::default()
+    };
+    let e2e_cfg = E2eConfig::new(Counter::MAX, u64::MAX).map_err(|_| BusError::Io(0))?;
+    let mut e2e = E2eReceiver::new(MsgKind::StageReport, e2e_cfg, 0);
+    let mut counter = Counter::ZERO;
+    let mut enabled = false;
+    while (log.reports.len() as u64) < cfg.max_reports {
+        let Some(rx) = bus.recv_until(monotonic_ns() + cfg.idle_timeout_ns)? else {
+            return Ok(log);
+        };
+        if cfg.base.kind_of(rx.frame.id) != Some(MsgKind::StageReport) {
+            log.other_frames += 1;
+            continue;
+        }
+        let status = e2e.check(&rx.frame, rx.t_rx_ns);
+        log.e2e_status.push(status);
+        let Ok(Message::StageReport(r)) = decode(&rx.frame, cfg.base) else {
+            continue;
+        };
+        let k = log.reports.len() as u64;
+        log.reports.push(r);
+        if !status.is_usable() {
+            continue;
+        }
+        if !enabled && r.pll_locked {
+            enabled = true;
+            log.enabled_at = Some(k);
+        }
+        outer.apply_pending();
+        let refs = if enabled {
+            outer.step(r.v_o, r.v1)
+        } else {
+            outer.hold_reset();
+            CurrentRefs::default()
+        };
+        log.refs.push(refs);
+        if k < cfg.answer_below {
+            let msg = Reference {
+                report_counter: Counter::new(rx.frame.counter()).unwrap_or(Counter::ZERO),
+                ip_ref: refs.ip_ref,
+                iq_ref: refs.iq_ref,
+                enable: enabled,
+            };
+            bus.send(&encode(&msg, counter, cfg.base).frame)?;
+            counter = counter.next();
+            log.refs_sent += 1;
+        }
+    }
+    log.completed = true;
+    Ok(log)
 }

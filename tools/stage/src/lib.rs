@@ -492,6 +492,16 @@ impl Stage {
     pub fn base(&self) -> CanBase {
         self.base
     }
+
+    /// Ticks per report.
+    pub fn report_divider(&self) -> u32 {
+        self.report_divider
+    }
+
+    /// The reference watchdog \[ticks\].
+    pub fn ref_timeout_ticks(&self) -> u32 {
+        self.ref_timeout_ticks
+    }
 }
 
 #[cfg(test)]
