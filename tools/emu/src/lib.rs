@@ -460,7 +460,7 @@ impl Emulator {
             Topology::Split(p) => {
                 let plant_hz = 1.0 / ts_s;
                 let stage_hz = p.inner.f_sample_hz;
-                if !((stage_hz - plant_hz).abs() <= 1e-6 * plant_hz) {
+                if (stage_hz - plant_hz).abs() > 1e-6 * plant_hz || stage_hz.is_nan() {
                     return Err(EmuError::StageRate { stage_hz, plant_hz });
                 }
                 Some(Stage::new(&StageParams {

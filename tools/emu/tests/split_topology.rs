@@ -249,3 +249,141 @@ fn paper_sequence_in_split_topology_matches_the_full_topology() {
         );
     }
 }
+
+/// Example 2 at divider 5 without load events, `n` periods, references
+/// answered below report `answer_below`, `at` called before each period.
+fn unloaded_split(
+    n: u64,
+    answer_below: u64,
+    at: impl FnMut(u64, &mut Emulator),
+) -> (Trace, OuterLog, Emulator) {
+    let cfg = with_divider(5);
+    run_split(&cfg, stage_params(&cfg), n, &[], answer_below, at)
+}
+
+#[test]
+fn watchdog_turns_pwm_off_exactly_ref_timeout_after_the_last_reference() {
+    // Reports every 5 ticks; the last one answered is number 999 (tick
+    // 4995). From tick 5000 on the answer wait is 1 ns (no lockstep
+    // stretching), so the watchdog counts plant ticks only.
+    let (t, log, emu) = unloaded_split(5200, 1000, |k, emu| {
+        if k == 5000 {
+            emu.set_answer_wait_ns(1);
+        }
+    });
+    let timeout = emu.stage().expect("split").ref_timeout_ticks() as usize;
+    assert_eq!(timeout, 20, "1 ms at 20 kHz");
+    let first_off = t.next_pwm.iter().rposition(|&on| on).map(|i| i + 1);
+    assert_eq!(first_off, Some(4995 + timeout));
+    assert!(t.next_pwm[2000..4995 + timeout].iter().all(|&on| on));
+    assert!(t.next_pwm[4995 + timeout..].iter().all(|&on| !on));
+    // The reports say so: the one at tick 5010 still switching, 5015 not.
+    let r = &log.reports;
+    assert!(r[1002].pwm_active && !r[1002].ref_timeout);
+    assert!(!r[1003].pwm_active && r[1003].ref_timeout && !r[1003].stage_fault);
+    let st = t.stats;
+    assert_eq!((st.pwm_timeouts, st.stage.watchdog_expiries), (1, 1));
+    assert_eq!(st.unanswered_periods, 40);
+    assert_eq!(log.refs_sent, 1000);
+    assert!(emu.faults().contains(Faults::PWM_WATCHDOG));
+}
+
+#[test]
+fn an_unanswered_lockstep_wait_longer_than_the_timeout_fires_the_watchdog() {
+    // As in the full topology: a report period that waited 50 ms of wall
+    // time for its answer counts 50 ms on the watchdog (1 ms timeout).
+    let (t, log, _emu) = unloaded_split(5012, 1000, |k, emu| {
+        if k == 5000 {
+            emu.set_answer_wait_ns(50_000_000);
+        }
+    });
+    assert!(t.next_pwm[4990..=5000].iter().all(|&on| on));
+    assert!(t.next_pwm[5001..].iter().all(|&on| !on));
+    assert!(log.reports[1001].ref_timeout && !log.reports[1001].pwm_active);
+    assert_eq!(t.stats.stage.watchdog_expiries, 1);
+    // Reports 1000 and 1001 waited in vain; the wait for the last one
+    // (1002) ends when the peer, done, closes the bus.
+    assert_eq!(t.stats.unanswered_periods, 2);
+}
+
+#[test]
+fn dropped_reports_count_plant_time_on_the_watchdog() {
+    let (t, log, emu) = unloaded_split(6100, u64::MAX, |k, emu| {
+        if k == 5000 {
+            emu.inject(EmuFault::DropSamples, 2).expect("valid");
+        }
+        if k == 6000 {
+            emu.inject(EmuFault::DropSamples, 4).expect("valid");
+        }
+    });
+    // Two lost reports: 15 ticks without a Reference, below the 20.
+    assert!(t.next_pwm[2000..6015].iter().all(|&on| on));
+    // Four: the 20th tick (6015) is off, and the trip stays latched
+    // although enabling References come again (only enable = false clears).
+    assert!(t.next_pwm[6015..].iter().all(|&on| !on));
+    let st = t.stats;
+    assert_eq!(st.samples_dropped, 6);
+    assert_eq!(st.unanswered_periods, 6);
+    assert_eq!(st.stage.watchdog_expiries, 1);
+    assert_eq!(st.reports_sent, 6100 / 5 - 6);
+    assert!(emu.stage().expect("split").ref_timeout());
+    // The peer sees the gaps as lost frames.
+    let lost: Vec<E2eStatus> = log
+        .e2e_status
+        .iter()
+        .copied()
+        .filter(|s| matches!(s, E2eStatus::OkSomeLost { .. }))
+        .collect();
+    assert_eq!(
+        lost,
+        [
+            E2eStatus::OkSomeLost { lost: 2 },
+            E2eStatus::OkSomeLost { lost: 4 }
+        ]
+    );
+    assert!(
+        log.reports
+            .last()
+            .is_some_and(|r| r.ref_timeout && !r.pwm_active)
+    );
+}
+
+#[test]
+fn a_bridge_short_trips_the_stage_on_its_own_tick() {
+    let (t, log, emu) = unloaded_split(10_300, u64::MAX, |k, emu| {
+        if k == 10_000 {
+            emu.inject(EmuFault::ShortCircuit, 0).expect("valid");
+        }
+    });
+    let i_trip = vsc_stage::DEFAULT_I_TRIP_A;
+    let k_trip = (10_000..t.i_s.len())
+        .find(|&k| t.i_s[k].abs() > i_trip)
+        .expect("the short drives the current past the trip");
+    println!(
+        "short at sample 10000: |i_s| {:.2} A > {i_trip} A at sample {k_trip}",
+        t.i_s[k_trip].abs()
+    );
+    // Within a grid half cycle, and one tick's rise (|v_s| / Ls < 2 A per
+    // 50 us) above the trip.
+    assert!(k_trip - 10_000 < 200, "tripped at {k_trip}");
+    assert!(t.i_s[k_trip].abs() < i_trip + 2.0);
+    // PWM on until the tick before, off from that very tick on.
+    assert!(t.next_pwm[2000..k_trip].iter().all(|&on| on));
+    assert!(t.next_pwm[k_trip..].iter().all(|&on| !on));
+    // The first report at or after the trip tick says stage_fault.
+    let j = k_trip.div_ceil(5);
+    assert!(log.reports[..j].iter().all(|r| !r.stage_fault));
+    assert!(
+        log.reports[j..]
+            .iter()
+            .all(|r| r.stage_fault && !r.pwm_active)
+    );
+    assert!(log.reports[j].is_peak > i_trip);
+    let st = emu.stage().expect("split");
+    assert!(st.overcurrent() && !st.ref_timeout());
+    assert_eq!(t.stats.stage.overcurrent_trips, 1);
+    assert!(
+        emu.faults()
+            .contains(Faults::OVERCURRENT | Faults::EMU_INJECTED)
+    );
+}
