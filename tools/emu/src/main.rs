@@ -17,6 +17,16 @@
 //! `EmuCommand.fault_param`) from the first sample at plant time `T` \[s\]
 //! (sample `round(T / Ts)`), outside the command stream
 //! (`Emulator::inject`): a sequence's load commands do not clear it.
+//!
+//! `--topology split` runs the stage firmware (`vsc-stage`: PLL, current
+//! loop, overcurrent trip `--i-trip-a`, reference watchdog
+//! `--pwm-timeout-ms`) in the emulator: a StageReport every
+//! `--report-divider` periods (default: the config's
+//! `control.voltage_divider`, the outer rate of both topologies), a
+//! Reference answering each. The controller parameters of the inner loops
+//! come from `--config`, which split needs. With `--sequence` the load
+//! commands are applied at the same samples as in the full topology
+//! (`vsc_emu::sequence::acting_sample`), by the emulator's own period count.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -26,15 +36,23 @@ use anyhow::{Context, Result};
 use clap::{Parser, ValueEnum};
 use vsc_bus::Bus;
 use vsc_bus::{SocketCanBus, SocketCanOptions};
-use vsc_emu::sequence::{Sequencer, StageSide, paper_sequence};
-use vsc_emu::{EmuClock, EmuConfig, Emulator};
+use vsc_emu::sequence::{Sequencer, StageSide, acting_sample, paper_sequence};
+use vsc_emu::{EmuClock, EmuConfig, Emulator, StageParams, Topology};
 use vsc_plant::{Load, PlantParams};
-use vsc_proto::{CanBase, EmuFault, MsgKind};
+use vsc_proto::{CanBase, EmuCommand, EmuFault, MsgKind};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum ClockArg {
     Lockstep,
     Realtime,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum TopologyArg {
+    /// Samples out every period, Duty in: the daemon runs every loop.
+    Full,
+    /// The stage runs vsc-stage; StageReport / Reference at the outer rate.
+    Split,
 }
 
 /// Emulated single-phase VSC power stage on CAN.
@@ -81,6 +99,16 @@ struct Cli {
     /// watchdog timeout); unanswered periods count toward the watchdog.
     #[arg(long)]
     answer_wait_ms: Option<f64>,
+    /// Topology (default: full).
+    #[arg(long, value_enum)]
+    topology: Option<TopologyArg>,
+    /// Split: a StageReport every N sampling periods (default: the
+    /// config's control.voltage_divider).
+    #[arg(long)]
+    report_divider: Option<u32>,
+    /// Split: the stage's overcurrent trip [A].
+    #[arg(long, default_value_t = vsc_stage::DEFAULT_I_TRIP_A)]
+    i_trip_a: f64,
 }
 
 /// One `--inject` entry.
@@ -126,22 +154,33 @@ fn parse_inject(s: &str) -> Result<Injection, String> {
     Ok(Injection { fault, param, t_s })
 }
 
-/// Runs `periods` periods, arming each injection at its sample.
+/// What happens at a scheduled sample.
+#[derive(Clone, Copy, Debug)]
+enum Action {
+    Inject(Injection),
+    /// A sequence command (split topology).
+    Command(EmuCommand),
+}
+
+/// Runs `periods` periods, arming each injection at its sample and
+/// applying each scheduled command (`commands`: sample, command).
 fn run_with_injections<B: Bus>(
     emu: &mut Emulator,
     bus: &mut B,
     stop: &AtomicBool,
     periods: u64,
     injections: &[Injection],
+    commands: &[(u64, EmuCommand)],
 ) -> Result<()> {
     let ts_s = emu.sampling_period_ns() as f64 * 1e-9;
-    let mut at: Vec<(u64, Injection)> = injections
+    let mut at: Vec<(u64, Action)> = injections
         .iter()
-        .map(|i| ((i.t_s / ts_s).round() as u64, *i))
+        .map(|i| ((i.t_s / ts_s).round() as u64, Action::Inject(*i)))
+        .chain(commands.iter().map(|&(k, c)| (k, Action::Command(c))))
         .collect();
     at.sort_by_key(|(k, _)| *k);
     let mut done = 0u64;
-    for (k, inj) in at {
+    for (k, action) in at {
         if k > done {
             let n = (k - done).min(periods - done);
             let before = emu.stats().periods;
@@ -156,11 +195,16 @@ fn run_with_injections<B: Bus>(
         if done >= periods || stop.load(std::sync::atomic::Ordering::Relaxed) {
             return Ok(());
         }
-        emu.inject(inj.fault, inj.param)?;
-        eprintln!(
-            "vsc-emu: injected {}:{} from sample {done}",
-            inj.fault, inj.param
-        );
+        match action {
+            Action::Inject(inj) => {
+                emu.inject(inj.fault, inj.param)?;
+                eprintln!(
+                    "vsc-emu: injected {}:{} from sample {done}",
+                    inj.fault, inj.param
+                );
+            }
+            Action::Command(c) => emu.command(&c)?,
+        }
     }
     if done < periods {
         emu.run_periods(bus, stop, periods - done)?;
@@ -186,14 +230,18 @@ fn ms_to_ns(ms: f64, what: &str) -> Result<u64> {
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
-    let (plant, vo0_cfg) = match &cli.config {
-        Some(p) => {
-            let cfg = vsc_config::load_file(p)
-                .with_context(|| format!("loading configuration {}", p.display()))?;
-            (cfg.plant, cfg.scenario.map(|s| s.vo_init_v))
-        }
-        None => (PlantParams::table1(), None),
+    let sim = match &cli.config {
+        Some(p) => Some(
+            vsc_config::load_file(p)
+                .with_context(|| format!("loading configuration {}", p.display()))?,
+        ),
+        None => None,
     };
+    let plant = sim.as_ref().map_or_else(PlantParams::table1, |c| c.plant);
+    let vo0_cfg = sim
+        .as_ref()
+        .and_then(|c| c.scenario.as_ref())
+        .map(|s| s.vo_init_v);
     // The [daemon] table, with the sequence and its initial bus voltage.
     let daemon = match (&cli.config, cli.sequence) {
         (Some(p), true) => Some(
@@ -218,6 +266,29 @@ fn main() -> Result<()> {
     };
     cfg.pwm_timeout_ns = ms_to_ns(cli.pwm_timeout_ms, "--pwm-timeout-ms")?;
     cfg.status_period_ns = ms_to_ns(cli.status_period_ms, "--status-period-ms")?;
+    let topology = cli.topology.unwrap_or(TopologyArg::Full);
+    if topology == TopologyArg::Split {
+        let sim = sim
+            .as_ref()
+            .context("--topology split needs --config (the inner loops' parameters)")?;
+        let divider = cli.report_divider.unwrap_or(sim.controller.voltage_divider);
+        let mut p = StageParams::new(sim.controller.inner(), divider);
+        let ticks = (cli.pwm_timeout_ms * 1e-3 * sim.controller.f_sample_hz).round();
+        anyhow::ensure!(
+            ticks >= 1.0 && ticks <= f64::from(u32::MAX),
+            "--pwm-timeout-ms {} is less than a sampling period",
+            cli.pwm_timeout_ms
+        );
+        p.ref_timeout_ticks = ticks as u32;
+        p.i_trip_a = cli.i_trip_a;
+        p.base = cfg.base;
+        cfg.topology = Topology::Split(p);
+    } else {
+        anyhow::ensure!(
+            cli.report_divider.is_none(),
+            "--report-divider needs --topology split"
+        );
+    }
     let mut emu = Emulator::new(&cfg)?;
     if let Some(ms) = cli.answer_wait_ms {
         emu.set_answer_wait_ns(ms_to_ns(ms, "--answer-wait-ms")?);
@@ -229,18 +300,27 @@ fn main() -> Result<()> {
             .with_context(|| format!("installing the handler for signal {sig}"))?;
     }
     let opts = SocketCanOptions {
-        accept_ids: [MsgKind::Duty, MsgKind::DaemonStatus, MsgKind::EmuCommand]
-            .iter()
-            .map(|&k| cfg.base.id(k))
-            .collect(),
+        accept_ids: [
+            MsgKind::Duty,
+            MsgKind::Reference,
+            MsgKind::DaemonStatus,
+            MsgKind::EmuCommand,
+        ]
+        .iter()
+        .map(|&k| cfg.base.id(k))
+        .collect(),
         ..SocketCanOptions::default()
     };
     let mut bus = SocketCanBus::open(&cli.interface, &opts)?;
     eprintln!(
-        "vsc-emu: {} on {} (id base {:#05x}, Ts = {} ns, rcvbuf {} B)",
+        "vsc-emu: {} {} on {} (id base {:#05x}, Ts = {} ns, rcvbuf {} B)",
         match cfg.clock {
             EmuClock::Lockstep => "lockstep",
             EmuClock::Realtime => "realtime",
+        },
+        match cfg.topology {
+            Topology::Full => "full".to_owned(),
+            Topology::Split(p) => format!("split (a report every {} periods)", p.report_divider),
         },
         cli.interface,
         cfg.base.get(),
@@ -258,7 +338,19 @@ fn main() -> Result<()> {
         None => u64::MAX,
     };
     let mut applied = None;
-    if let Some(d) = &daemon {
+    if let (Some(d), Topology::Split(_)) = (&daemon, cfg.topology) {
+        // No Samples to count: the commands go in by the period count, at
+        // the samples the full topology's StageSide would apply them.
+        let dt = plant.sampling_period_s();
+        let commands: Vec<(u64, EmuCommand)> =
+            paper_sequence(d.load_ohm, d.connect_s, d.disconnect_s)
+                .iter()
+                .map(|e| (acting_sample(e.t_s, dt), e.command))
+                .collect();
+        run_with_injections(&mut emu, &mut bus, &stop, periods, &cli.inject, &commands)?;
+        let at: Vec<String> = commands.iter().map(|(k, _)| k.to_string()).collect();
+        println!("vsc-emu: sequence steps at samples {}", at.join(", "));
+    } else if let Some(d) = &daemon {
         let dt = plant.sampling_period_s();
         // The run length is `periods` here; the sequencer's own end flag
         // (the daemon's stop under `vscd --emulate`) is not needed.
@@ -270,10 +362,10 @@ fn main() -> Result<()> {
         );
         applied = Some(seq.applied());
         let mut side = StageSide::new(bus, cfg.base, seq);
-        run_with_injections(&mut emu, &mut side, &stop, periods, &cli.inject)?;
+        run_with_injections(&mut emu, &mut side, &stop, periods, &cli.inject, &[])?;
         bus = side.into_inner();
     } else {
-        run_with_injections(&mut emu, &mut bus, &stop, periods, &cli.inject)?;
+        run_with_injections(&mut emu, &mut bus, &stop, periods, &cli.inject, &[])?;
     }
     if let Some(a) = applied {
         let at: Vec<String> = a
@@ -298,6 +390,21 @@ fn main() -> Result<()> {
         s.pwm_stuck_periods,
         s.grid_loss_periods
     );
+    if let Some(st) = emu.stage() {
+        let c = st.counters();
+        println!(
+            "vsc-emu: stage reports {} references ok {} bad {} stale {} watchdog expiries {} \
+             overcurrent trips {} cleared {} faults {:?}",
+            s.reports_sent,
+            c.refs_ok,
+            c.refs_bad,
+            c.refs_stale,
+            c.watchdog_expiries,
+            c.overcurrent_trips,
+            c.trips_cleared,
+            emu.faults()
+        );
+    }
     println!(
         "vsc-emu: periods {} samples {} status {} duty ok {} bad {} stale {} pwm_timeouts {} \
          commands {} rejected {} overruns {} tx_full {} max_vo {:.2} V plant time {:.4} s \

@@ -2,7 +2,9 @@
 //! loopback bus (Samples, StageStatus, Duty, EmuCommands with injected
 //! faults: a dropped and delayed samples, a stuck sensor, a short; the
 //! watchdog), in both clocks, is watched by a counting global allocator that counts
-//! only on the emulator's thread.
+//! only on the emulator's thread. The split topology's lockstep run (the
+//! stage's tick, StageReports with a dropped and delayed ones, References,
+//! the stage's overcurrent trip) too.
 
 mod common;
 
@@ -11,9 +13,12 @@ use std::thread;
 
 use common::*;
 use vsc_bus::LoopbackBus;
+use vsc_control::OuterLoop;
 use vsc_emu::alloc_count::{CountingAlloc, allocations_on_this_thread};
-use vsc_emu::testing::{PeerConfig, PeerEvent, run_controller_peer};
-use vsc_emu::{EmuClock, Emulator};
+use vsc_emu::testing::{
+    OuterPeerConfig, PeerConfig, PeerEvent, run_controller_peer, run_outer_peer,
+};
+use vsc_emu::{EmuClock, Emulator, StageParams, Topology};
 use vsc_proto::EmuFault;
 
 #[global_allocator]
@@ -92,4 +97,43 @@ fn realtime_run_does_not_allocate() {
     // Realtime skips overrun periods on a loaded box (seen: 123), so the
     // count of delayed frames varies; the path ran either way.
     assert_exercised_without_allocating(EmuClock::Realtime, 100..=u64::MAX);
+}
+
+#[test]
+fn split_lockstep_run_does_not_allocate() {
+    let cfg = example2();
+    let (mut emu_bus, mut peer_bus) = LoopbackBus::pair(256);
+    let mut outer = OuterLoop::new(&cfg.controller.outer()).expect("valid");
+    let mut pc = OuterPeerConfig::new(BASE, 10_000);
+    pc.idle_timeout_ns = 300_000_000;
+    let peer = thread::spawn(move || {
+        let log = run_outer_peer(&mut peer_bus, &mut outer, &pc);
+        (log, peer_bus)
+    });
+    let mut e = emu_config(&cfg, EmuClock::Lockstep, 2_000_000_000);
+    e.topology = Topology::Split(StageParams::new(cfg.controller.inner(), 5));
+    let mut emu = Emulator::new(&e).expect("valid");
+    let stop = AtomicBool::new(false);
+    emu.run_periods(&mut emu_bus, &stop, 10).expect("ok");
+    emu.inject(EmuFault::DropSamples, 1).expect("valid");
+    emu.inject(EmuFault::DelaySamples, 100).expect("valid");
+    let before = allocations_on_this_thread();
+    emu.run_periods(&mut emu_bus, &stop, 2_000).expect("ok");
+    let mut n = allocations_on_this_thread() - before;
+    emu.inject(EmuFault::None, 0).expect("valid");
+    emu.inject(EmuFault::ShortCircuit, 0).expect("valid");
+    let before = allocations_on_this_thread();
+    let stats = emu.run_periods(&mut emu_bus, &stop, 1_000).expect("ok");
+    n += allocations_on_this_thread() - before;
+    let (log, _bus) = peer.join().expect("peer thread");
+    let log = log.expect("peer ok");
+    assert_eq!(log.reports.len(), 602 - 1, "one report dropped");
+    assert_eq!(stats.samples_dropped, 1);
+    assert_eq!(stats.samples_delayed, 400 - 1);
+    assert!(stats.status_sent > 0);
+    assert_eq!(stats.stage.overcurrent_trips, 1);
+    assert_eq!(
+        n, 0,
+        "allocations on the emulator thread during the split run"
+    );
 }
