@@ -387,3 +387,71 @@ fn a_bridge_short_trips_the_stage_on_its_own_tick() {
             .contains(Faults::OVERCURRENT | Faults::EMU_INJECTED)
     );
 }
+
+#[test]
+fn corrupted_reports_go_unanswered_and_frozen_ones_are_not_waited_for() {
+    // Reports at ticks 5000 and 5005 corrupted: the peer cannot decode
+    // them, the emulator waits 200 ms for each (then the long wait again),
+    // and that wait fires the 1 ms watchdog at once. Report 6000 is sent
+    // with the counter of report 5995: the peer discards it (Repeated),
+    // the emulator does not wait, and 10 ticks without a Reference are no
+    // trip.
+    let (t, log, emu) = unloaded_split(6100, u64::MAX, |k, emu| {
+        if k == 5000 {
+            emu.inject(EmuFault::CorruptCrc, 2).expect("valid");
+            emu.set_answer_wait_ns(200_000_000);
+        }
+        if k == 5006 {
+            emu.set_answer_wait_ns(LONG_WAIT_NS);
+        }
+        if k == 6000 {
+            emu.inject(EmuFault::FreezeCounter, 1).expect("valid");
+        }
+    });
+    let st = t.stats;
+    assert_eq!((st.samples_corrupted, st.samples_repeated), (2, 1));
+    let count = |want: E2eStatus| log.e2e_status.iter().filter(|s| **s == want).count();
+    assert_eq!(count(E2eStatus::WrongCrc), 2);
+    assert_eq!(count(E2eStatus::Repeated), 1);
+    // The two corrupted reports; the frozen one is withheld from waiting.
+    assert_eq!(st.unanswered_periods, 3);
+    assert_eq!(st.stage.watchdog_expiries, 1);
+    assert!(t.next_pwm[2000..=5000].iter().all(|&on| on));
+    assert!(t.next_pwm[5001..].iter().all(|&on| !on));
+    let stage = emu.stage().expect("split");
+    assert!(stage.ref_timeout() && !stage.overcurrent());
+    // 6100 / 5 reports, two of them undecodable by the peer, one repeated.
+    assert_eq!(log.reports.len(), 6100 / 5 - 2);
+    assert_eq!(stage.counters().refs_ok, 6100 / 5 - 3);
+}
+
+#[test]
+fn realtime_split_run_takes_references_as_they_arrive() {
+    // Not a timing test: the fixed-rate clock on a shared machine overruns
+    // at times; only what holds regardless is asserted.
+    let cfg = with_divider(5);
+    let n = idx(&cfg, 0.4) as u64;
+    let (mut emu_bus, mut peer_bus) = LoopbackBus::pair(256);
+    let mut outer = OuterLoop::new(&cfg.controller.outer()).expect("valid outer loop");
+    // One report more than come: the peer returns idle, after the run,
+    // with the emulator's end still open.
+    let mut pc = OuterPeerConfig::new(BASE, n / 5 + 1);
+    pc.idle_timeout_ns = 300_000_000;
+    let peer = thread::spawn(move || run_outer_peer(&mut peer_bus, &mut outer, &pc));
+    let mut e = emu_config(&cfg, EmuClock::Realtime, 1_000_000);
+    e.topology = Topology::Split(stage_params(&cfg));
+    let mut emu = Emulator::new(&e).expect("valid");
+    let stop = AtomicBool::new(false);
+    let stats = emu.run_periods(&mut emu_bus, &stop, n).expect("loopback");
+    let log = peer.join().expect("peer thread").expect("peer bus");
+    drop(emu_bus);
+    println!("realtime split: {stats:?}");
+    assert_eq!(stats.periods, n);
+    assert_eq!(stats.reports_sent, n / 5);
+    assert_eq!(log.reports.len() as u64, n / 5);
+    let c = stats.stage;
+    assert_eq!(c.refs_bad, 0);
+    assert_eq!(c.refs_ok, log.refs_sent);
+    assert!(c.refs_ok > 0);
+    assert!(emu.stage().expect("split").inner().pll().locked());
+}
