@@ -22,6 +22,6 @@ pub mod telemetry;
 pub mod validate;
 
 pub use validate::{
-    Action, ConfigError, Event, ModelKind, Rig, Scenario, SimConfig, load_file, parse_str,
-    validate_rig,
+    Action, ConfigError, Event, ModelKind, Rig, Scenario, SimConfig, Topology, load_file,
+    parse_str, validate_rig,
 };

@@ -395,6 +395,11 @@ pub struct RawControl {
     /// Grid-voltage feedforward in the current loop.
     #[serde(default = "d_true")]
     pub feedforward: bool,
+    /// Where the loops run: "full" (every loop in the daemon, Samples/Duty
+    /// every sampling period) or "split" (PLL and current loop on the
+    /// stage, the DC-bus loop in the daemon at the voltage-loop rate).
+    #[serde(default = "d_topology")]
+    pub topology: String,
 }
 
 impl Default for RawControl {
@@ -415,6 +420,7 @@ impl Default for RawControl {
             current_bandwidth_hz: d_current_bandwidth_hz(),
             harmonic_resonators: Vec::new(),
             feedforward: true,
+            topology: d_topology(),
         }
     }
 }
@@ -472,6 +478,10 @@ fn d_co_f() -> f64 {
 fn d_f_sw_hz() -> f64 {
     10_000.0
 }
+fn d_topology() -> String {
+    "full".into()
+}
+
 fn d_scheme() -> String {
     "improved".into()
 }

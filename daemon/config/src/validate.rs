@@ -156,6 +156,8 @@ pub struct SimConfig {
     pub plant: PlantParams,
     /// The scenario, if the file has one.
     pub scenario: Option<Scenario>,
+    /// Where the loops run (`control.topology`).
+    pub topology: Topology,
 }
 
 /// The text of a configuration file and its stem (the default name).
@@ -222,6 +224,41 @@ pub struct Rig {
     pub controller: ControllerParams,
     /// Plant parameters (switched fidelity, default substep).
     pub plant: PlantParams,
+    /// Where the loops run (`control.topology`).
+    pub topology: Topology,
+}
+
+/// Where the control loops run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Topology {
+    /// Every loop in the daemon: a Samples frame in and a Duty frame out
+    /// every sampling period (vcan, lockstep, demonstration).
+    #[default]
+    Full,
+    /// The stage runs the PLL, the current loop and the PWM at the sampling
+    /// rate; the daemon runs the DC-bus loop and the supervisor at the
+    /// voltage-loop rate (`f_sample_hz / voltage_divider`), exchanging
+    /// StageReport and Reference frames (a physical CAN bus).
+    Split,
+}
+
+impl Topology {
+    /// The configuration's spelling.
+    pub const fn label(self) -> &'static str {
+        match self {
+            Topology::Full => "full",
+            Topology::Split => "split",
+        }
+    }
+
+    /// Parses the configuration's spelling.
+    pub fn parse(s: &str) -> Option<Topology> {
+        match s {
+            "full" => Some(Topology::Full),
+            "split" => Some(Topology::Split),
+            _ => None,
+        }
+    }
 }
 
 /// Highest DC-bus reference \[V\].
@@ -267,6 +304,13 @@ pub fn validate_rig(plant: &RawPlant, control: &RawControl) -> Result<Rig, Confi
         max_substep_s: PlantParams::table1().max_substep_s,
     };
     plant_params.validate()?;
+    let topology = Topology::parse(&control.topology).ok_or_else(|| {
+        out_of_range(
+            "control.topology",
+            format!("{:?}", control.topology),
+            "\"full\" or \"split\"",
+        )
+    })?;
     // The sampling happens at the carrier's peak and valley.
     let f_sample = controller.f_sample_hz;
     if (f_sample - 2.0 * plant_params.f_sw_hz).abs() > 1e-6 * f_sample {
@@ -284,6 +328,7 @@ pub fn validate_rig(plant: &RawPlant, control: &RawControl) -> Result<Rig, Confi
         design,
         controller,
         plant: plant_params,
+        topology,
     })
 }
 
@@ -295,6 +340,7 @@ pub fn validate(raw: RawFile, default_name: &str) -> Result<SimConfig, ConfigErr
         design,
         controller,
         mut plant,
+        topology,
     } = validate_rig(&raw.plant, &raw.control)?;
     let scenario = raw
         .scenario
@@ -323,6 +369,7 @@ pub fn validate(raw: RawFile, default_name: &str) -> Result<SimConfig, ConfigErr
         controller,
         plant,
         scenario,
+        topology,
     })
 }
 

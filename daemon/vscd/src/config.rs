@@ -37,6 +37,11 @@ pub enum SettingsError {
     /// The CAN id base is outside the 11-bit space.
     #[error("bus.base_id: {0}")]
     Base(#[from] BaseError),
+    /// A topology this daemon build does not run yet.
+    #[error(
+        "control.topology = \"{0}\" is not run by vscd yet: accepted \"full\" (the split topology runs in `vsc sim`, `vsc repro` and `vsc-emu`; the daemon's outer-loop RT path is the next step)"
+    )]
+    Topology(&'static str),
 }
 
 impl SettingsError {
@@ -88,6 +93,11 @@ pub fn load(path: Option<&Path>) -> Result<Settings, SettingsError> {
 /// Validates configuration text.
 pub fn from_str(text: &str, default_name: &str) -> Result<Settings, SettingsError> {
     let file = parse_daemon_str(text, default_name)?;
+    if file.rig.topology != vsc_config::Topology::Full {
+        // Refused rather than run as full: a split rig's stage expects
+        // References, not Duty frames.
+        return Err(SettingsError::Topology(file.rig.topology.label()));
+    }
     let base = CanBase::new(file.bus.base_id)?;
     let bitrate = Bitrate::from_rates(file.bus.bitrate, file.bus.fd_data_bitrate);
     let bus_load = check_loop_rate(
@@ -144,5 +154,26 @@ mod tests {
         let e = from_str(&fd, "t").expect_err("FD 1/5 does not carry 20 kHz");
         let max = e.max_rate_hz().expect("a bus-load error");
         assert!(max > 6_000.0 && max < 8_000.0, "{max}");
+    }
+
+    #[test]
+    fn a_split_topology_is_refused_by_name_not_run_as_full() {
+        let text = DEFAULT_CONFIG.replace("[control]\n", "[control]\ntopology = \"split\"\n");
+        let e = from_str(&text, "t").expect_err("vscd does not run split yet");
+        let msg = e.to_string();
+        assert!(
+            matches!(e, SettingsError::Topology("split")) && msg.contains("control.topology"),
+            "{msg}"
+        );
+        let bad = DEFAULT_CONFIG.replace("[control]\n", "[control]\ntopology = \"half\"\n");
+        let msg = from_str(&bad, "t")
+            .expect_err("unknown topology")
+            .to_string();
+        assert!(
+            msg.contains("control.topology")
+                && msg.contains("\"half\"")
+                && msg.contains("\"split\""),
+            "{msg}"
+        );
     }
 }

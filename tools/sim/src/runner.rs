@@ -13,13 +13,18 @@
 //!
 //! PWM is enabled once the PLL reports lock (until then the bridge is a diode
 //! rectifier), which stands in for the supervisor's WaitGrid state.
+//!
+//! `control.topology` picks the cascade: [`Controller`] (full: the DC-bus
+//! loop's output feeds the same tick's current loop) or
+//! [`SplitController`] (split: the stage's inner loops and the daemon's
+//! outer loop, whose references act from the next tick, as over the wire).
 
 use std::time::Instant;
 
 use serde::Serialize;
 use thiserror::Error;
-use vsc_config::{Action, ModelKind, SimConfig};
-use vsc_control::{Controller, Duty, Scheme};
+use vsc_config::{Action, ModelKind, SimConfig, Topology};
+use vsc_control::{Controller, Duty, Internals, Samples, Scheme, SplitController};
 use vsc_plant::{Event as PlantEvent, Load, Plant, PlantError, Schedule};
 
 use crate::metrics::{self, Harmonics, StepMetrics};
@@ -36,6 +41,58 @@ pub enum SimError {
     /// The plant rejected its parameters.
     #[error(transparent)]
     Plant(#[from] PlantError),
+}
+
+/// The control cascade of the configured topology.
+enum Cascade {
+    Full(Controller),
+    Split(SplitController),
+}
+
+impl Cascade {
+    fn new(cfg: &SimConfig) -> Result<Cascade, SimError> {
+        Ok(match cfg.topology {
+            Topology::Full => Cascade::Full(Controller::new(&cfg.controller)?),
+            Topology::Split => Cascade::Split(SplitController::new(&cfg.controller)?),
+        })
+    }
+
+    #[inline]
+    fn step(&mut self, s: &Samples) -> Duty {
+        match self {
+            Cascade::Full(c) => c.step(s),
+            Cascade::Split(c) => c.step(s),
+        }
+    }
+
+    #[inline]
+    fn internals(&self) -> Internals {
+        match self {
+            Cascade::Full(c) => c.internals(),
+            Cascade::Split(c) => c.internals(),
+        }
+    }
+
+    fn set_enabled(&mut self, on: bool) {
+        match self {
+            Cascade::Full(c) => c.set_enabled(on),
+            Cascade::Split(c) => c.set_enabled(on),
+        }
+    }
+
+    fn set_q_ref(&mut self, q: f64) {
+        match self {
+            Cascade::Full(c) => c.set_q_ref(q),
+            Cascade::Split(c) => c.set_q_ref(q),
+        }
+    }
+
+    fn set_vo_ref(&mut self, v: f64) {
+        match self {
+            Cascade::Full(c) => c.set_vo_ref(v),
+            Cascade::Split(c) => c.set_vo_ref(v),
+        }
+    }
 }
 
 /// Waveforms sampled at every period (the samples the controller saw and
@@ -73,6 +130,8 @@ pub struct SimReport {
     pub model: &'static str,
     /// "conventional" or "improved".
     pub scheme: &'static str,
+    /// "full" or "split" (`control.topology`).
+    pub topology: &'static str,
     /// Natural frequency of the DC-bus design \[Hz\].
     pub natural_freq_hz: f64,
     /// Bus capacitance \[F\].
@@ -166,7 +225,7 @@ pub fn run(cfg: &SimConfig) -> Result<(SimReport, Waveforms), SimError> {
 /// Run the scenario of `cfg` with `opts` (see [`RunOptions`]).
 pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Waveforms), SimError> {
     let sc = cfg.scenario.as_ref().ok_or(SimError::NoScenario)?;
-    let mut ctl = Controller::new(&cfg.controller)?;
+    let mut ctl = Cascade::new(cfg)?;
     let mut plant = Plant::new(&cfg.plant, sc.vo_init_v, Load::Open, Schedule::empty())?;
     // The report has no energy figures; the trajectory is the same without
     // the plant's energy integrals.
@@ -344,6 +403,7 @@ pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Wavefo
             Scheme::Conventional => "conventional",
             Scheme::Improved => "improved",
         },
+        topology: cfg.topology.label(),
         natural_freq_hz: cfg.design.omega_n / core::f64::consts::TAU,
         co_f: cfg.design.plant.co,
         load_steps,

@@ -7,7 +7,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use serde::Serialize;
-use vsc_config::{ModelKind, SimConfig};
+use vsc_config::{ModelKind, SimConfig, Topology};
 use vsc_plant::Fidelity;
 use vsc_sim::scenarios::table6_variant;
 
@@ -52,6 +52,68 @@ struct Row {
     example: usize,
     model: &'static str,
     report: vsc_sim::SimReport,
+}
+
+/// One run of the topology comparison.
+#[derive(Serialize)]
+struct TopologyRow {
+    example: usize,
+    topology: &'static str,
+    /// DC-bus loop rate \[Hz\].
+    outer_hz: f64,
+    report: vsc_sim::SimReport,
+}
+
+/// The topologies side by side (switched model): full at the paper's 4 kHz
+/// DC-bus loop, split at 4 kHz (CAN FD) and 2 kHz (classic 1 Mbit/s).
+fn topologies(dir: &Path, md: &mut String) -> Result<Vec<TopologyRow>> {
+    let _ = writeln!(
+        md,
+        "\n#### Topologies: full (every loop in the daemon) and split (the stage runs the current loop and the PLL), switched model\n"
+    );
+    let _ = writeln!(
+        md,
+        "| example | topology | DC-bus loop [Hz] | dV disconnect [V] | dV connect [V] | settling [s] | %I3 | %I5 | THD |"
+    );
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|");
+    let mut rows = Vec::new();
+    for ex in 1..=4 {
+        let path = dir.join(format!("example{ex}.toml"));
+        let cfg =
+            vsc_config::load_file(&path).with_context(|| format!("loading {}", path.display()))?;
+        for (topology, divider) in [
+            (Topology::Full, 5),
+            (Topology::Split, 5),
+            (Topology::Split, 10),
+        ] {
+            let mut c = with_model(&cfg, ModelKind::Switched);
+            c.topology = topology;
+            c.controller.voltage_divider = divider;
+            let outer_hz = c.controller.f_sample_hz / f64::from(divider);
+            let (r, _) = vsc_sim::run(&c)?;
+            let d = r.disconnect.context("scenario has no disconnect")?;
+            let k = r.connect.context("scenario has no connect")?;
+            let h = &r.harmonics;
+            let _ = writeln!(
+                md,
+                "| {ex} | {} | {outer_hz:.0} | {:.2} | {:.2} | {} | {:.2} | {:.2} | {:.2} |",
+                topology.label(),
+                d.deviation_v,
+                k.deviation_v,
+                d.settling_s.map_or("-".into(), |t| format!("{t:.3}")),
+                h.i3,
+                h.i5,
+                h.thd
+            );
+            rows.push(TopologyRow {
+                example: ex,
+                topology: topology.label(),
+                outer_hz,
+                report: r,
+            });
+        }
+    }
+    Ok(rows)
 }
 
 fn with_model(cfg: &SimConfig, model: ModelKind) -> SimConfig {
@@ -140,6 +202,7 @@ pub fn run(dir: &Path, json: bool) -> Result<()> {
             paper.2, h.i3, paper.3, h.i5, paper.4, h.i7, paper.5, h.thd, r.grid_q_var
         );
     }
+    let topo = topologies(dir, &mut md)?;
     if json {
         #[derive(Serialize)]
         struct T6<'a> {
@@ -159,7 +222,9 @@ pub fn run(dir: &Path, json: bool) -> Result<()> {
             .collect();
         println!(
             "{}",
-            serde_json::to_string_pretty(&serde_json::json!({ "examples": rows, "table6": t6j }))?
+            serde_json::to_string_pretty(
+                &serde_json::json!({ "examples": rows, "table6": t6j, "topologies": topo })
+            )?
         );
     } else {
         print!("{md}");

@@ -73,6 +73,7 @@ pub fn check_sim(c: &SimConfig) -> Result<(), String> {
         design: c.design,
         controller: c.controller,
         plant: c.plant,
+        topology: c.topology,
     })?;
     let Some(s) = &c.scenario else { return Ok(()) };
     in_range("scenario.duration_s", s.duration_s, 1e-3, 3600.0)?;
