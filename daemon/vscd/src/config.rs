@@ -77,6 +77,18 @@ impl Settings {
     pub fn period_ns(&self) -> u64 {
         (1e9 / self.file.rig.controller.f_sample_hz).round() as u64
     }
+
+    /// Period of the daemon's RT loop \[ns\]: the sampling period in the
+    /// full topology, the DC-bus loop's (`voltage_divider` sampling
+    /// periods) in the split one.
+    pub fn loop_period_ns(&self) -> u64 {
+        match self.file.rig.topology {
+            vsc_config::Topology::Full => self.period_ns(),
+            vsc_config::Topology::Split => {
+                self.period_ns() * u64::from(self.file.rig.controller.voltage_divider)
+            }
+        }
+    }
 }
 
 /// Reads and validates `path`, or the embedded default when `None`.

@@ -1,7 +1,13 @@
-//! The real-time loop: Samples frame in -> E2E check + decode ->
-//! [`Controller::step`] -> Duty encode -> send, at the base rate (20 kHz);
-//! the DC-bus loop runs inside the controller every Nth tick (the slow rate
-//! group, 4 kHz).
+//! The real-time loop, in the configured topology:
+//! - full: Samples frame in -> E2E check + decode -> [`Controller::step`] ->
+//!   Duty encode -> send, at the base rate (20 kHz); the DC-bus loop runs
+//!   inside the controller every Nth tick (the slow rate group, 4 kHz);
+//! - split: StageReport frame in (the stage runs the PLL and the current
+//!   loop) -> E2E check + decode -> [`OuterLoop::step`] on the reported v_o
+//!   and V1 -> Reference (i_p,ref, i_q,ref, enable) encode -> send, at the
+//!   outer rate (every tick is a DC-bus loop tick). The supervisor sees what
+//!   the stage reports: v_o, V1, frequency, lock, the peak |i_s| of the
+//!   report period, its trip and watchdog flags.
 //!
 //! Timing modes ([`Timing`]):
 //! - `sample`: each fresh Samples frame triggers a tick; its deadlines run
@@ -38,11 +44,12 @@ use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering::Relaxed};
 use ringbuf::traits::{Consumer, Producer};
 use ringbuf::{HeapCons, HeapProd};
 use vsc_bus::{Bus, BusError, RxFrame};
+use vsc_config::Topology;
 use vsc_config::daemon::Timing;
-use vsc_control::Controller;
+use vsc_control::{Controller, CurrentRefs, OuterLoop};
 use vsc_proto::{
     CanBase, Counter, DaemonState, DaemonStatus, Duty, E2eConfig, E2eReceiver, E2eStatus, Faults,
-    Message, MsgKind, decode, encode,
+    Message, MsgKind, Reference, StageReport, decode, encode,
 };
 
 use crate::deadline::{DeadlineMonitor, Group, Pacer, TickTimes};
@@ -194,6 +201,35 @@ pub struct LoopConfig {
     /// Period of the deadline statistics pushed to the deadline ring \[ns\];
     /// 0 = none.
     pub deadline_period_ns: u64,
+    /// Where the loops run; in split mode `period_ns` is the outer period
+    /// and `voltage_divider` 1.
+    pub topology: Topology,
+}
+
+/// The decoded frame a tick runs on.
+#[derive(Clone, Copy, Debug)]
+enum Input {
+    /// Full topology: the stage's samples.
+    Samples(vsc_proto::Samples),
+    /// Split topology: the stage's report.
+    Report(StageReport),
+}
+
+impl Input {
+    fn v_o(&self) -> f64 {
+        match self {
+            Input::Samples(s) => s.v_o,
+            Input::Report(r) => r.v_o,
+        }
+    }
+}
+
+/// The daemon's share of the split topology: the DC-bus loop and whether
+/// the supervisor lets it run.
+#[derive(Clone, Debug)]
+struct SplitLaw {
+    outer: OuterLoop,
+    enabled: bool,
 }
 
 /// Why the loop ended abnormally.
@@ -282,13 +318,19 @@ pub struct RtLoop<B: Bus> {
     bus_errors_in_a_row: u32,
     records_dropped: u64,
     consecutive_overruns: u64,
-    newest: Option<(RxFrame, vsc_proto::Samples)>,
+    newest: Option<(RxFrame, Input)>,
     pacer: Option<Pacer>,
-    held: Option<(RxFrame, vsc_proto::Samples)>,
+    held: Option<(RxFrame, Input)>,
+    /// The split topology's law (`None`: full topology, `ctl` runs).
+    split: Option<SplitLaw>,
+    /// The frame kind that triggers a tick.
+    input_kind: MsgKind,
 }
 
 impl<B: Bus> RtLoop<B> {
-    /// Builds the loop (allocates the monitor; nothing after this does).
+    /// Builds the loop (allocates the monitor; nothing after this does). In
+    /// the split topology the DC-bus loop is built from `ctl`'s parameters
+    /// (the design, Vo_ref, Q_ref, limits) and `ctl` itself does not run.
     pub fn new(
         bus: B,
         ctl: Controller,
@@ -303,13 +345,25 @@ impl<B: Bus> RtLoop<B> {
         let period_s = cfg.period_ns as f64 * 1e-9;
         // ~ a half grid cycle time constant, like the summary's moving average.
         let tau = 0.5 / cfg.grid_freq_hz.max(1.0);
+        let (split, input_kind) = match cfg.topology {
+            Topology::Full => (None, MsgKind::Samples),
+            Topology::Split => (
+                Some(SplitLaw {
+                    // The parameters were validated with the controller's.
+                    outer: OuterLoop::new(&ctl.params().outer())
+                        .unwrap_or_else(|_| unreachable!("validated with the controller")),
+                    enabled: false,
+                }),
+                MsgKind::StageReport,
+            ),
+        };
         Self {
             bus,
             ctl,
             cfg,
             clock,
             monitor: Box::new(DeadlineMonitor::new(cfg.period_ns)),
-            e2e: E2eReceiver::new(MsgKind::Samples, e2e_cfg, now),
+            e2e: E2eReceiver::new(input_kind, e2e_cfg, now),
             rec: queues.records,
             events: queues.events,
             deadline: queues.deadline,
@@ -341,6 +395,8 @@ impl<B: Bus> RtLoop<B> {
             newest: None,
             pacer: None,
             held: None,
+            split,
+            input_kind,
         }
     }
 
@@ -512,7 +568,7 @@ impl<B: Bus> RtLoop<B> {
             match self.bus.try_recv() {
                 Ok(Some(rx)) => {
                     self.bus_ok();
-                    if self.newest.is_some() && is_samples(&rx, self.cfg.base) {
+                    if self.newest.is_some() && self.is_input(&rx) {
                         // The previous fresh one is superseded.
                         self.monitor.stale(1);
                     }
@@ -526,7 +582,7 @@ impl<B: Bus> RtLoop<B> {
 
     /// E2E check and decode; a fresh sample becomes `self.newest`.
     fn on_frame(&mut self, rx: RxFrame) {
-        if !is_samples(&rx, self.cfg.base) {
+        if !self.is_input(&rx) {
             // StageStatus and others: not used by the loop (yet); the
             // supervisor side would read them.
             return;
@@ -540,10 +596,14 @@ impl<B: Bus> RtLoop<B> {
             }
             return;
         }
-        let Ok(Message::Samples(s)) = decode(&rx.frame, self.cfg.base) else {
-            self.decode_errors += 1;
-            self.live.rx_errors.fetch_add(1, Relaxed);
-            return;
+        let s = match decode(&rx.frame, self.cfg.base) {
+            Ok(Message::Samples(s)) if self.split.is_none() => Input::Samples(s),
+            Ok(Message::StageReport(r)) if self.split.is_some() => Input::Report(r),
+            _ => {
+                self.decode_errors += 1;
+                self.live.rx_errors.fetch_add(1, Relaxed);
+                return;
+            }
         };
         let counter = Counter::new(rx.frame.counter()).unwrap_or(Counter::ZERO);
         match status {
@@ -555,19 +615,29 @@ impl<B: Bus> RtLoop<B> {
         self.newest = Some((rx, s));
     }
 
-    /// One control tick on sample `s`; `due` is when it should have started.
-    fn tick(&mut self, rx: &RxFrame, s: &vsc_proto::Samples, due: u64, start: u64) -> TickTimes {
+    /// One control tick on `input`; `due` is when it should have started.
+    fn tick(&mut self, rx: &RxFrame, input: &Input, due: u64, start: u64) -> TickTimes {
         let divider = u64::from(self.cfg.voltage_divider.max(1));
         if self.ticks.is_multiple_of(divider) {
             // A voltage-loop tick boundary: commands act here.
             while let Some(c) = self.commands.try_pop() {
                 if let Command::Apply(u) = c {
                     // The whole set at once, before this tick's DC-bus loop
-                    // (the controller takes pending values at its
-                    // voltage-loop tick, which this is).
-                    self.ctl.set_q_ref(u.q_ref_var);
-                    if let Some(d) = u.design {
-                        self.ctl.set_dc_bus_design(&d);
+                    // (the loop takes pending values at its voltage-loop
+                    // tick, which this is).
+                    match self.split.as_mut() {
+                        None => {
+                            self.ctl.set_q_ref(u.q_ref_var);
+                            if let Some(d) = u.design {
+                                self.ctl.set_dc_bus_design(&d);
+                            }
+                        }
+                        Some(law) => {
+                            law.outer.set_q_ref(u.q_ref_var);
+                            if let Some(d) = u.design {
+                                law.outer.set_dc_bus_design(&d);
+                            }
+                        }
                     }
                     self.updates_applied += 1;
                 }
@@ -576,41 +646,56 @@ impl<B: Bus> RtLoop<B> {
                 }
             }
         }
-        let d = self.ctl.step(&vsc_control::Samples {
-            v_s: s.v_s,
-            i_s: s.i_s,
-            v_o: s.v_o,
-        });
-        let st = self.ctl.internals();
-        let v = self.sup.on_tick(&Observation {
-            v_s: s.v_s,
-            is_ref: st.is_ref,
-            ip_ref: st.ip_ref,
-            v_o: s.v_o,
-            i_s: s.i_s,
-            pll_locked: st.locked,
-            v1: st.v1,
-            f_hz: st.omega / core::f64::consts::TAU,
-            stage_fault: s.stage_fault,
-            e2e_errors: self.e2e.counters().errors(),
-            consecutive_overruns: self.consecutive_overruns,
-        });
-        if v.reset_controller {
-            self.ctl.reset();
+        let e2e_errors = self.e2e.counters().errors();
+        let overruns = self.consecutive_overruns;
+        let (mut rec, obs, law_on, m, refs) = match (input, self.split.as_mut()) {
+            (Input::Report(r), Some(law)) => step_split(law, r, e2e_errors, overruns),
+            (Input::Samples(s), _) => step_full(&mut self.ctl, s, e2e_errors, overruns),
+            // on_frame decodes only the topology's input kind.
+            (Input::Report(_), None) => unreachable!("a StageReport in the full topology"),
+        };
+        let v = self.sup.on_tick(&obs);
+        match self.split.as_mut() {
+            None => {
+                if v.reset_controller {
+                    self.ctl.reset();
+                }
+                self.ctl.set_enabled(v.enable);
+                self.ctl.set_vo_ref(v.vo_ref);
+            }
+            Some(law) => {
+                if v.reset_controller || (v.enable && !law.enabled) {
+                    law.outer.hold_reset();
+                }
+                law.enabled = v.enable;
+                law.outer.set_vo_ref(v.vo_ref);
+            }
         }
-        self.ctl.set_enabled(v.enable);
-        self.ctl.set_vo_ref(v.vo_ref);
         if let Some(t) = v.transition {
             self.on_transition(t);
         }
         let counter = Counter::new(rx.frame.counter()).unwrap_or(Counter::ZERO);
-        let pwm = d.enable && v.pwm;
-        let duty = Duty {
-            modulation: if pwm { d.m } else { 0.0 },
-            pwm_enable: pwm,
-            sample_counter: counter,
+        let pwm = law_on && v.pwm;
+        let f = match input {
+            Input::Samples(_) => {
+                let duty = Duty {
+                    modulation: if pwm { m } else { 0.0 },
+                    pwm_enable: pwm,
+                    sample_counter: counter,
+                };
+                rec.m = duty.modulation;
+                encode(&duty, self.tx_duty, self.cfg.base).frame
+            }
+            Input::Report(_) => {
+                let r = Reference {
+                    report_counter: counter,
+                    ip_ref: if pwm { refs.ip_ref } else { 0.0 },
+                    iq_ref: if pwm { refs.iq_ref } else { 0.0 },
+                    enable: pwm,
+                };
+                encode(&r, self.tx_duty, self.cfg.base).frame
+            }
         };
-        let f = encode(&duty, self.tx_duty, self.cfg.base).frame;
         self.tx_duty = self.tx_duty.next();
         match self.bus.send(&f) {
             Ok(()) => self.bus_ok(),
@@ -619,31 +704,14 @@ impl<B: Bus> RtLoop<B> {
             }
         }
         let sent = self.clock.now_ns();
-        // The hold only fills periods without a tick's Duty.
+        // The hold only fills periods without a tick's answer.
         self.next_hold_ns = sent.saturating_add(self.cfg.period_ns);
-        if self.sup.state() != DaemonState::Shutdown
-            && self
-                .rec
-                .try_push(Record {
-                    seq: self.seq,
-                    t_ns: rx.t_rx_ns,
-                    v_s: s.v_s,
-                    i_s: s.i_s,
-                    v_o: s.v_o,
-                    ip_ref: st.ip_ref,
-                    iq_ref: st.iq_ref,
-                    theta: st.theta,
-                    omega: st.omega,
-                    v1: st.v1,
-                    m: duty.modulation,
-                    vo_ref: st.vo_ref,
-                    q_ref: st.q_ref,
-                    faults: self.sup.latched().bits(),
-                    state: self.sup.state().raw(),
-                    pwm: duty.pwm_enable,
-                })
-                .is_err()
-        {
+        rec.seq = self.seq;
+        rec.t_ns = rx.t_rx_ns;
+        rec.faults = self.sup.latched().bits();
+        rec.state = self.sup.state().raw();
+        rec.pwm = pwm;
+        if self.sup.state() != DaemonState::Shutdown && self.rec.try_push(rec).is_err() {
             self.records_dropped += 1;
             self.live
                 .records_dropped
@@ -651,17 +719,18 @@ impl<B: Bus> RtLoop<B> {
         }
         self.ticks += 1;
 
+        let v_o = input.v_o();
         self.vo_avg = if self.ticks == 1 {
-            s.v_o
+            v_o
         } else {
-            self.vo_avg + self.avg_alpha * (s.v_o - self.vo_avg)
+            self.vo_avg + self.avg_alpha * (v_o - self.vo_avg)
         };
         let l = &self.live;
         l.ticks.store(self.ticks, Relaxed);
         l.t_ns.store(rx.t_rx_ns, Relaxed);
         l.seq.store(self.seq, Relaxed);
         l.vo_avg.store(self.vo_avg.to_bits(), Relaxed);
-        l.ip_ref.store(st.ip_ref.to_bits(), Relaxed);
+        l.ip_ref.store(rec.ip_ref.to_bits(), Relaxed);
         let end = self.clock.now_ns();
         TickTimes {
             due_ns: due,
@@ -708,6 +777,10 @@ impl<B: Bus> RtLoop<B> {
         if t.from != t.to && matches!(t.to, DaemonState::Fault | DaemonState::Shutdown) {
             self.ctl.set_enabled(false);
             self.ctl.reset();
+            if let Some(law) = self.split.as_mut() {
+                law.enabled = false;
+                law.outer.hold_reset();
+            }
             self.hold_until_ns = now.saturating_add(self.cfg.safe_hold_ns);
             // PWM off at once, not at the next sample.
             self.send_pwm_off();
@@ -789,12 +862,22 @@ impl<B: Bus> RtLoop<B> {
     }
 
     fn send_pwm_off(&mut self) {
-        let duty = Duty {
-            modulation: 0.0,
-            pwm_enable: false,
-            sample_counter: self.last_counter,
+        let f = if self.split.is_some() {
+            let r = Reference {
+                report_counter: self.last_counter,
+                ip_ref: 0.0,
+                iq_ref: 0.0,
+                enable: false,
+            };
+            encode(&r, self.tx_duty, self.cfg.base).frame
+        } else {
+            let duty = Duty {
+                modulation: 0.0,
+                pwm_enable: false,
+                sample_counter: self.last_counter,
+            };
+            encode(&duty, self.tx_duty, self.cfg.base).frame
         };
-        let f = encode(&duty, self.tx_duty, self.cfg.base).frame;
         self.tx_duty = self.tx_duty.next();
         if self.bus.send(&f).is_err() {
             self.bus_errors += 1;
@@ -857,6 +940,119 @@ impl<B: Bus> RtLoop<B> {
     }
 }
 
-fn is_samples(rx: &RxFrame, base: CanBase) -> bool {
-    rx.frame.id == base.id(MsgKind::Samples)
+impl<B: Bus> RtLoop<B> {
+    /// Whether `rx` is the topology's tick input (Samples or StageReport).
+    fn is_input(&self, rx: &RxFrame) -> bool {
+        rx.frame.id == self.cfg.base.id(self.input_kind)
+    }
+}
+
+/// The full topology's control step: the controller on the samples. Returns
+/// the record (identity fields filled by the caller), the supervisor's
+/// observation, whether the controller ran enabled, the modulation and the
+/// references.
+fn step_full(
+    ctl: &mut Controller,
+    s: &vsc_proto::Samples,
+    e2e_errors: u64,
+    consecutive_overruns: u64,
+) -> (Record, Observation, bool, f64, CurrentRefs) {
+    let d = ctl.step(&vsc_control::Samples {
+        v_s: s.v_s,
+        i_s: s.i_s,
+        v_o: s.v_o,
+    });
+    let st = ctl.internals();
+    let obs = Observation {
+        v_s: s.v_s,
+        is_ref: st.is_ref,
+        ip_ref: st.ip_ref,
+        v_o: s.v_o,
+        i_s: s.i_s,
+        pll_locked: st.locked,
+        v1: st.v1,
+        f_hz: st.omega / core::f64::consts::TAU,
+        stage_fault: s.stage_fault,
+        e2e_errors,
+        consecutive_overruns,
+    };
+    let rec = Record {
+        seq: 0,
+        t_ns: 0,
+        v_s: s.v_s,
+        i_s: s.i_s,
+        v_o: s.v_o,
+        ip_ref: st.ip_ref,
+        iq_ref: st.iq_ref,
+        theta: st.theta,
+        omega: st.omega,
+        v1: st.v1,
+        m: 0.0,
+        vo_ref: st.vo_ref,
+        q_ref: st.q_ref,
+        faults: 0,
+        state: 0,
+        pwm: false,
+    };
+    let refs = CurrentRefs {
+        ip_ref: st.ip_ref,
+        iq_ref: st.iq_ref,
+    };
+    (rec, obs, d.enable, d.m, refs)
+}
+
+/// The split topology's control step: the DC-bus loop on the stage's report
+/// (when the supervisor lets it run; else held at rest).
+///
+/// What the supervisor can judge here is what the stage reports: v_s is not
+/// seen (0: the frozen-v_s check is off, the stage's PLL judges the grid
+/// through V1, frequency and lock), i_s is the report period's peak |i_s|
+/// (overcurrent), and the frozen-i_s check is off (`is_ref` 0: a peak
+/// quantised to 0.1 A can legitimately repeat; the stage trips on its own
+/// tick). A stage trip or a fired reference watchdog is a stage fault.
+fn step_split(
+    law: &mut SplitLaw,
+    r: &StageReport,
+    e2e_errors: u64,
+    consecutive_overruns: u64,
+) -> (Record, Observation, bool, f64, CurrentRefs) {
+    law.outer.apply_pending();
+    let refs = if law.enabled {
+        law.outer.step(r.v_o, r.v1)
+    } else {
+        law.outer.hold_reset();
+        CurrentRefs::default()
+    };
+    let obs = Observation {
+        v_s: 0.0,
+        is_ref: 0.0,
+        ip_ref: refs.ip_ref,
+        v_o: r.v_o,
+        i_s: r.is_peak,
+        pll_locked: r.pll_locked,
+        v1: r.v1,
+        f_hz: r.grid_freq_hz,
+        stage_fault: r.stage_fault || r.ref_timeout,
+        e2e_errors,
+        consecutive_overruns,
+    };
+    let rec = Record {
+        seq: 0,
+        t_ns: 0,
+        v_s: 0.0,
+        i_s: r.is_peak,
+        v_o: r.v_o,
+        ip_ref: refs.ip_ref,
+        iq_ref: refs.iq_ref,
+        theta: 0.0,
+        omega: r.grid_freq_hz * core::f64::consts::TAU,
+        v1: r.v1,
+        m: 0.0,
+        vo_ref: law.outer.vo_ref(),
+        q_ref: law.outer.q_ref(),
+        faults: 0,
+        state: 0,
+        pwm: false,
+    };
+    (rec, obs, law.enabled, 0.0, refs)
 }

@@ -17,6 +17,7 @@ use std::time::{Duration, Instant};
 
 use ringbuf::traits::Producer;
 use vsc_bus::{Bus, BusError};
+use vsc_config::Topology;
 use vsc_control::Controller;
 use vsc_control::controller::ControlError;
 
@@ -104,13 +105,22 @@ impl RunReport {
             &self.outcome,
             &RunFacts {
                 name: &f.name,
-                dt: 1.0 / f.rig.controller.f_sample_hz,
+                dt: match f.rig.topology {
+                    Topology::Full => 1.0 / f.rig.controller.f_sample_hz,
+                    Topology::Split => {
+                        f64::from(f.rig.controller.voltage_divider) / f.rig.controller.f_sample_hz
+                    }
+                },
                 f_grid_hz: f.rig.plant.grid.f_hz,
                 vo_ref_v: f.rig.controller.vo_ref_v,
                 steps,
                 rt: rt_line.split(';').next().unwrap_or(""),
-                voltage_divider: f.rig.controller.voltage_divider,
+                voltage_divider: match f.rig.topology {
+                    Topology::Full => f.rig.controller.voltage_divider,
+                    Topology::Split => 1,
+                },
                 events: &self.events,
+                line_current: f.rig.topology == Topology::Full,
             },
         ));
     }
@@ -119,7 +129,7 @@ impl RunReport {
 /// The loop settings of `settings`.
 pub fn loop_config(settings: &Settings, timeout_ns: Option<u64>) -> LoopConfig {
     let f = &settings.file;
-    let period_ns = settings.period_ns();
+    let period_ns = settings.loop_period_ns();
     LoopConfig {
         base: settings.base,
         timing: f.rt.timing,
@@ -127,8 +137,13 @@ pub fn loop_config(settings: &Settings, timeout_ns: Option<u64>) -> LoopConfig {
         timeout_ns: timeout_ns.unwrap_or(u64::from(f.bus.can_timeout_periods) * period_ns),
         overrun_limit: f.rt.overrun_limit,
         max_delta: SAMPLES_MAX_DELTA,
-        voltage_divider: f.rig.controller.voltage_divider,
+        // Split: every tick of the daemon's loop is a DC-bus loop tick.
+        voltage_divider: match f.rig.topology {
+            Topology::Full => f.rig.controller.voltage_divider,
+            Topology::Split => 1,
+        },
         grid_freq_hz: f.rig.plant.grid.f_hz,
+        topology: f.rig.topology,
         limits: Limits {
             protect: f.protect,
             supervisor: f.supervisor,

@@ -179,6 +179,9 @@ pub struct RunFacts<'a> {
     pub voltage_divider: u32,
     /// The supervisor's transitions.
     pub events: &'a [crate::r#loop::Event],
+    /// The records hold the sampled line current (full topology); in the
+    /// split one they hold the stage's per-report peak, so no harmonics.
+    pub line_current: bool,
 }
 
 /// v_o and i_s on the sample grid from the first recorded sequence number
@@ -257,7 +260,8 @@ pub fn summarize(records: &[Record], out: &LoopOutcome, f: &RunFacts<'_>) -> Sum
                 (first as usize + start) as f64 * dt,
                 (first as usize + end) as f64 * dt,
             ]),
-            Some(metrics::harmonics(&i_s[start..end], cycles)),
+            f.line_current
+                .then(|| metrics::harmonics(&i_s[start..end], cycles)),
             Some(metrics::mean(&v_o[start..end])),
         )
     } else {
@@ -606,6 +610,7 @@ mod tests {
                 rt: "test",
                 voltage_divider: 5,
                 events: &[],
+                line_current: true,
             },
         );
         let c = s.connect.expect("connect measured");
