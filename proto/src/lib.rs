@@ -130,8 +130,8 @@ pub mod msg;
 pub mod telemetry;
 
 pub use busload::{
-    Bitrate, BusLoad, BusLoadError, DEFAULT_MAX_BUS_LOAD, MsgRate, Stuffing, bus_load,
-    check_loop_rate, max_loop_rate,
+    Bitrate, BusLoad, BusLoadError, DEFAULT_MAX_BUS_LOAD, DividedRate, MsgRate, Stuffing, bus_load,
+    check_loop_rate, check_outer_rate, max_divided_outer_rate, max_loop_rate, max_outer_rate,
 };
 pub use codec::{DecodeError, Encode, Encoded, Saturation, decode, encode};
 pub use e2e::{E2eConfig, E2eConfigError, E2eCounters, E2eReceiver, E2eStatus};
