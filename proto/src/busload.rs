@@ -433,7 +433,8 @@ pub fn max_divided_outer_rate(
     };
     // The closed form, then a step either way in case rounding put the
     // boundary on the other side of it (the load check is what decides).
-    let estimate = (base_rate_hz / max_rate_hz).ceil().max(1.0);
+    // libm: no_std has no f64::ceil; ceil is exact, so the result is std's.
+    let estimate = libm::ceil(base_rate_hz / max_rate_hz).max(1.0);
     if estimate > f64::from(u32::MAX - 1) {
         return Err(none);
     }

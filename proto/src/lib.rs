@@ -109,15 +109,26 @@
 //!
 //! Reserved bits are sent as 0 and ignored on receipt.
 //!
+//! # Features
+//!
+//! Without its default feature `std` the crate is `#![no_std]` (the codec,
+//! E2E receiver and bus-load budget need only `core`, thiserror and libm), so
+//! a stage MCU links the very codec the daemon uses. `telemetry` (std +
+//! serde) adds the `telemetry` payloads of the non-RT side.
+//!
 //! # Modules
 //!
 //! - [`codec`]: [`encode`] / [`decode`] with saturation flags and typed errors.
 //! - [`e2e`]: per-message receiver classifying frames (Ok, Repeated,
 //!   WrongSequence, WrongCrc, ...) and timeouts from caller-supplied time.
+//! - `telemetry` (feature `telemetry`): the records and payloads the daemon
+//!   publishes.
 //! - [`busload`]: worst-case frame lengths, bus load and the highest loop rate
 //!   (full topology) or outer rate (split topology) a classic / FD / virtual
 //!   bus carries.
 
+// Unit tests use std (Vec, format!) whatever the features: the test harness links it anyway.
+#![cfg_attr(not(any(feature = "std", test)), no_std)]
 #![forbid(unsafe_code)]
 
 pub mod busload;
@@ -127,6 +138,7 @@ pub mod e2e;
 pub mod frame;
 pub mod layout;
 pub mod msg;
+#[cfg(feature = "telemetry")]
 pub mod telemetry;
 
 pub use busload::{
