@@ -18,7 +18,8 @@
 //! (sample `round(T / Ts)`), outside the command stream
 //! (`Emulator::inject`): a sequence's load commands do not clear it.
 //!
-//! `--topology split` runs the stage firmware (`vsc-stage`: PLL, current
+//! `--topology split` (default: the config's `control.topology`, else
+//! full) runs the stage firmware (`vsc-stage`: PLL, current
 //! loop, overcurrent trip `--i-trip-a`, reference watchdog
 //! `--pwm-timeout-ms`) in the emulator: a StageReport every
 //! `--report-divider` periods (default: the config's
@@ -99,7 +100,7 @@ struct Cli {
     /// watchdog timeout); unanswered periods count toward the watchdog.
     #[arg(long)]
     answer_wait_ms: Option<f64>,
-    /// Topology (default: full).
+    /// Topology (default: the config's control.topology, else full).
     #[arg(long, value_enum)]
     topology: Option<TopologyArg>,
     /// Split: a StageReport every N sampling periods (default: the
@@ -266,7 +267,13 @@ fn main() -> Result<()> {
     };
     cfg.pwm_timeout_ns = ms_to_ns(cli.pwm_timeout_ms, "--pwm-timeout-ms")?;
     cfg.status_period_ns = ms_to_ns(cli.status_period_ms, "--status-period-ms")?;
-    let topology = cli.topology.unwrap_or(TopologyArg::Full);
+    // The flag, else the config's control.topology, else full.
+    let topology = cli
+        .topology
+        .unwrap_or(match sim.as_ref().map(|c| c.topology) {
+            Some(vsc_config::Topology::Split) => TopologyArg::Split,
+            _ => TopologyArg::Full,
+        });
     if topology == TopologyArg::Split {
         let sim = sim
             .as_ref()
