@@ -211,7 +211,9 @@ pub struct EmuConfig {
     pub base: CanBase,
     /// Pacing.
     pub clock: EmuClock,
-    /// PWM watchdog: longest time without a valid `Duty` \[ns\], > 0.
+    /// PWM watchdog: longest time without a valid `Duty` \[ns\], > 0, and
+    /// the default lockstep answer wait. Split topology: the answer wait
+    /// only; the stage's watchdog is `StageParams::ref_timeout_ticks`.
     pub pwm_timeout_ns: u64,
     /// `StageStatus` period \[ns\] of plant time (0 = never sent).
     pub status_period_ns: u64,
