@@ -503,3 +503,41 @@ fn parameters_are_checked_by_name() {
     assert_eq!((p.ref_timeout_ticks, p.inner.retune_divider), (20, 10));
     assert!(Stage::new(&p).is_ok());
 }
+
+#[test]
+fn heartbeat_frames_and_the_daemon_status_are_kept() {
+    let mut st = stage(5);
+    assert_eq!(st.daemon_state(), None);
+    let ds = vsc_proto::DaemonStatus {
+        state: DaemonState::WaitGrid,
+        ..vsc_proto::DaemonStatus::default()
+    };
+    st.on_frame(&encode(&ds, Counter::ZERO, BASE).frame);
+    assert_eq!(st.daemon_state(), Some(DaemonState::WaitGrid));
+    // A corrupted one is not taken.
+    let mut bad = encode(
+        &vsc_proto::DaemonStatus {
+            state: DaemonState::Running,
+            ..ds
+        },
+        Counter::new(1).expect("1"),
+        BASE,
+    )
+    .frame;
+    bad.data[0] ^= 0x80;
+    st.on_frame(&bad);
+    assert_eq!(st.daemon_state(), Some(DaemonState::WaitGrid));
+    assert_eq!(st.counters().daemon_status, 1);
+    // Heartbeats: the status, with their own alive counter.
+    for want in 0..3u8 {
+        let f = st.status_frame();
+        assert_eq!(f.id, BASE.id(MsgKind::StageStatus));
+        assert_eq!(f.counter(), want);
+        assert_eq!(decode(&f, BASE), Ok(Message::StageStatus(st.status())));
+    }
+    assert_eq!(st.status().state, StageState::Standby);
+    // Frames of other kinds change nothing.
+    let before = st.counters();
+    st.on_frame(&encode(&vsc_proto::Duty::default(), Counter::ZERO, BASE).frame);
+    assert_eq!(st.counters(), before);
+}
