@@ -9,7 +9,10 @@ use std::path::Path;
 
 use vsc_config::ConfigError;
 use vsc_config::daemon::{DaemonFile, parse_daemon_str};
-use vsc_proto::{BaseError, Bitrate, BusLoad, BusLoadError, CanBase, check_loop_rate};
+use vsc_config::Topology;
+use vsc_proto::{
+    BaseError, Bitrate, BusLoad, BusLoadError, CanBase, check_loop_rate, check_outer_rate,
+};
 
 /// The configuration `vscd --emulate` uses without a file: the content of
 /// `config/example2.toml` (design example 2 and the paper's sequence).
@@ -37,11 +40,6 @@ pub enum SettingsError {
     /// The CAN id base is outside the 11-bit space.
     #[error("bus.base_id: {0}")]
     Base(#[from] BaseError),
-    /// A topology this daemon build does not run yet.
-    #[error(
-        "control.topology = \"{0}\" is not run by vscd yet: accepted \"full\" (the split topology runs in `vsc sim`, `vsc repro` and `vsc-emu`; the daemon's outer-loop RT path is the next step)"
-    )]
-    Topology(&'static str),
 }
 
 impl SettingsError {
@@ -49,7 +47,9 @@ impl SettingsError {
     pub fn max_rate_hz(&self) -> Option<f64> {
         match self {
             SettingsError::BusLoad {
-                source: BusLoadError::TooHigh { max_rate_hz, .. },
+                source:
+                    BusLoadError::TooHigh { max_rate_hz, .. }
+                    | BusLoadError::OuterRateTooHigh { max_rate_hz, .. },
                 ..
             } => Some(*max_rate_hz),
             _ => None,
@@ -105,19 +105,20 @@ pub fn load(path: Option<&Path>) -> Result<Settings, SettingsError> {
 /// Validates configuration text.
 pub fn from_str(text: &str, default_name: &str) -> Result<Settings, SettingsError> {
     let file = parse_daemon_str(text, default_name)?;
-    if file.rig.topology != vsc_config::Topology::Full {
-        // Refused rather than run as full: a split rig's stage expects
-        // References, not Duty frames.
-        return Err(SettingsError::Topology(file.rig.topology.label()));
-    }
     let base = CanBase::new(file.bus.base_id)?;
     let bitrate = Bitrate::from_rates(file.bus.bitrate, file.bus.fd_data_bitrate);
-    let bus_load = check_loop_rate(
-        bitrate,
-        file.rig.controller.f_sample_hz,
-        file.bus.max_bus_load,
-    )
-    .map_err(|source| SettingsError::BusLoad {
+    let c = &file.rig.controller;
+    let budget = match file.rig.topology {
+        // Samples + Duty every sampling period.
+        Topology::Full => check_loop_rate(bitrate, c.f_sample_hz, file.bus.max_bus_load),
+        // StageReport + Reference every outer period.
+        Topology::Split => check_outer_rate(
+            bitrate,
+            c.f_sample_hz / f64::from(c.voltage_divider),
+            file.bus.max_bus_load,
+        ),
+    };
+    let bus_load = budget.map_err(|source| SettingsError::BusLoad {
         bitrate: file.bus.bitrate,
         fd: if file.bus.fd_data_bitrate > 0 {
             format!(", bus.fd_data_bitrate = {}", file.bus.fd_data_bitrate)
@@ -169,22 +170,33 @@ mod tests {
     }
 
     #[test]
-    fn a_split_topology_is_refused_by_name_not_run_as_full() {
-        let text = DEFAULT_CONFIG.replace("[control]\n", "[control]\ntopology = \"split\"\n");
-        let e = from_str(&text, "t").expect_err("vscd does not run split yet");
-        let msg = e.to_string();
-        assert!(
-            matches!(e, SettingsError::Topology("split")) && msg.contains("control.topology"),
-            "{msg}"
-        );
+    fn split_fits_classic_1_mbit_at_2_khz_and_fd_at_4_khz() {
+        let split = |divider: u32, bus: &str| {
+            let text = DEFAULT_CONFIG
+                .replace("[control]\n", "[control]\ntopology = \"split\"\n")
+                .replace(
+                    "\nvoltage_divider = 5",
+                    &format!("\nvoltage_divider = {divider}"),
+                );
+            from_str(&format!("{text}\n[bus]\n{bus}"), "t")
+        };
+        // 2 kHz: 2 x 2000 + 200 frames/s of 135 bits = 56.7 % of 1 Mbit/s.
+        let s = split(10, "bitrate = 1000000\n").expect("2 kHz split fits 1 Mbit/s");
+        assert!((s.bus_load.load - 0.567).abs() < 1e-3, "{}", s.bus_load.load);
+        assert_eq!(s.loop_period_ns(), 500_000);
+        // 4 kHz does not fit classic 1 Mbit/s: the error names 2863 Hz.
+        let e = split(5, "bitrate = 1000000\n").expect_err("4 kHz split on 1 Mbit/s");
+        let max = e.max_rate_hz().expect("a bus-load error");
+        assert!((max - 2862.96).abs() < 0.1, "{max}");
+        // 4 kHz fits CAN FD 1/5 Mbit/s, and 1 kHz fits classic 500 kbit/s.
+        let s = split(5, "bitrate = 1000000\nfd_data_bitrate = 5000000\n").expect("FD 4 kHz");
+        assert!(s.bus_load.load < 0.8, "{}", s.bus_load.load);
+        split(20, "bitrate = 500000\n").expect("1 kHz split fits 500 kbit/s");
+        // An unknown topology names the key, the value and the choices.
         let bad = DEFAULT_CONFIG.replace("[control]\n", "[control]\ntopology = \"half\"\n");
-        let msg = from_str(&bad, "t")
-            .expect_err("unknown topology")
-            .to_string();
+        let msg = from_str(&bad, "t").expect_err("unknown topology").to_string();
         assert!(
-            msg.contains("control.topology")
-                && msg.contains("\"half\"")
-                && msg.contains("\"split\""),
+            msg.contains("control.topology") && msg.contains("\"half\"") && msg.contains("\"split\""),
             "{msg}"
         );
     }

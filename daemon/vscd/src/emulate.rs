@@ -22,6 +22,9 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
 
 use vsc_bus::{BusError, LoopbackBus};
+use vsc_config::Topology;
+use vsc_proto::MsgKind;
+use vsc_stage::StageParams;
 use vsc_config::daemon::Timing;
 use vsc_emu::{EmuClock, EmuConfig, EmuStats, Emulator};
 use vsc_plant::Load;
@@ -80,7 +83,15 @@ pub fn run(
         pwm_timeout_ns = REALTIME_MIN_TIMEOUT_NS;
         timeout_override = Some(REALTIME_MIN_TIMEOUT_NS);
     }
-    let dt = 1.0 / f.rig.controller.f_sample_hz;
+    // The sequencer's time axis is the daemon's tick input: a Samples frame
+    // per sampling period (full), a StageReport per outer period (split).
+    let split = f.rig.topology == Topology::Split;
+    let divider = f.rig.controller.voltage_divider;
+    let dt = if split {
+        f64::from(divider) / f.rig.controller.f_sample_hz
+    } else {
+        1.0 / f.rig.controller.f_sample_hz
+    };
     let duration = f.daemon.emulate_duration_s();
     let events = paper_sequence(f.daemon.load_ohm, f.daemon.connect_s, f.daemon.disconnect_s);
     let connects: Vec<bool> = events.iter().map(|e| e.command.load_connect).collect();
@@ -101,7 +112,19 @@ pub fn run(
         },
         pwm_timeout_ns: pwm_timeout_ns.max(1),
         status_period_ns: 10_000_000,
-        topology: vsc_emu::Topology::Full,
+        topology: if split {
+            // The emulated stage's reference watchdog is the PWM watchdog
+            // of the full topology (stretched the same way in lockstep and
+            // on this shared machine).
+            let mut p = StageParams::new(f.rig.controller.inner(), divider);
+            let ticks = (pwm_timeout_ns as f64 * 1e-9 * f.rig.controller.f_sample_hz).round();
+            p.ref_timeout_ticks = ticks.clamp(1.0, f64::from(u32::MAX)) as u32;
+            p.i_trip_a = f.protect.i_max_a;
+            p.base = settings.base;
+            vsc_emu::Topology::Split(p)
+        } else {
+            vsc_emu::Topology::Full
+        },
     };
     let mut emulator = Emulator::new(&emu_cfg).map_err(SessionError::Emulator)?;
     let emu_stop = Arc::new(AtomicBool::new(false));
@@ -120,7 +143,12 @@ pub fn run(
         .name("vsc-emu".into())
         .spawn(move || {
             let _ = crate::rt::setup(&stage_rt);
-            let mut side = StageSide::new(stage_end, base, seq);
+            let side = StageSide::new(stage_end, base, seq);
+            let mut side = if split {
+                side.counting(MsgKind::StageReport)
+            } else {
+                side
+            };
             let r = emulator.run(&mut side, &emu_stop2);
             (r, emulator.stats())
         })

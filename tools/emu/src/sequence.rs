@@ -114,6 +114,9 @@ pub struct StageSide<B: Bus> {
     base: CanBase,
     seq: Sequencer,
     samples_sent: u64,
+    /// The frame whose count is the sequencer's time axis: Samples (full
+    /// topology) or StageReport (split: one per outer period).
+    counted: MsgKind,
 }
 
 impl<B: Bus> StageSide<B> {
@@ -124,7 +127,16 @@ impl<B: Bus> StageSide<B> {
             base,
             seq,
             samples_sent: 0,
+            counted: MsgKind::Samples,
         }
+    }
+
+    /// Counts `kind` frames instead of Samples as the time axis (the split
+    /// topology's StageReport; the sequencer's `dt_s` is then the report
+    /// period and [`Sequencer::applied`] counts reports).
+    pub fn counting(mut self, kind: MsgKind) -> Self {
+        self.counted = kind;
+        self
     }
 
     /// The wrapped bus, given back.
@@ -153,7 +165,7 @@ impl<B: Bus> StageSide<B> {
 
 impl<B: Bus> Bus for StageSide<B> {
     fn send(&mut self, f: &vsc_proto::Frame) -> Result<(), BusError> {
-        if f.id == self.base.id(MsgKind::Samples) {
+        if f.id == self.base.id(self.counted) {
             self.samples_sent += 1;
             if self.samples_sent > self.seq.end_samples {
                 self.seq.stop.store(true, Relaxed);

@@ -57,3 +57,31 @@ fn classic_1m_refuses_20_khz_and_names_the_rate_that_fits() {
         "{err}"
     );
 }
+
+#[test]
+fn split_at_2_khz_fits_classic_1m_and_4_khz_fits_only_fd() {
+    let split = |divider: u32, bitrate: u32, fd: u32| {
+        vscd_toml()
+            .replace("[control]\n", "[control]\ntopology = \"split\"\n")
+            .replace(
+                "\nvoltage_divider = 5",
+                &format!("\nvoltage_divider = {divider}"),
+            )
+            .replace("\nbitrate = 0", &format!("\nbitrate = {bitrate}"))
+            .replace("\nfd_data_bitrate = 0", &format!("\nfd_data_bitrate = {fd}"))
+    };
+    let text = split(10, 1_000_000, 0);
+    assert!(text.contains("topology = \"split\""), "config/vscd.toml has [control]");
+    let (code, out, err) = run(&text, "split2k");
+    assert_eq!(code, 0, "{err}");
+    // 2 x 2000 reports/references + 200 heartbeats, 135 bits each, at 1 Mbit/s.
+    let load = field(&out, "load");
+    assert!((load - 4_200.0 * 135.0 / 1e6).abs() < 1e-9, "load {load}");
+    assert_eq!(field(&out, "sampling_rate_hz"), 2000.0);
+    let (code, _, err) = run(&split(5, 1_000_000, 0), "split4k");
+    assert_eq!(code, 2, "4 kHz split on classic 1 Mbit/s must be refused");
+    assert!(err.contains("2863 Hz") && err.contains("split"), "{err}");
+    let (code, out, err) = run(&split(5, 1_000_000, 5_000_000), "split4kfd");
+    assert_eq!(code, 0, "{err}");
+    assert!(field(&out, "load") < 0.8);
+}
