@@ -26,11 +26,13 @@
 pub mod impair;
 pub mod loopback;
 pub mod socketcan_bus;
+pub mod wire;
 
 pub use impair::{ImpairControl, ImpairStats, Impaired};
 pub use loopback::{FaultFilter, LoopbackBus, LoopbackStats};
 pub use socketcan_bus::{SocketCanBus, SocketCanOptions, SocketCanStats};
 pub use vsc_proto::Frame;
+pub use wire::{NodeStats, Transmission, TxOrder, Wire, WireError};
 
 /// A received frame and when it arrived (kernel timestamp where the bus has
 /// one, CLOCK_MONOTONIC ns).
