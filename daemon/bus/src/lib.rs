@@ -12,6 +12,11 @@
 //!   encoded [`Frame`]s through `ringbuf` SPSC queues, for `vscd --emulate`
 //!   and the lockstep tests.
 //!
+//! - [`wire`]: a sans-IO model of a CAN wire (frame times from
+//!   `vsc_proto::busload`, one frame at a time, arbitration by id), which
+//!   [`LoopbackBus::pair_timed`] puts between the two loopback endpoints so
+//!   an emulated run sees the latency and queueing of a real bit rate.
+//!
 //! Time is CLOCK_MONOTONIC nanoseconds everywhere ([`monotonic_ns`]).
 //!
 //! Implementation notes (where the contract left a choice):
@@ -26,6 +31,7 @@
 pub mod impair;
 pub mod loopback;
 pub mod socketcan_bus;
+mod timed;
 pub mod wire;
 
 pub use impair::{ImpairControl, ImpairStats, Impaired};

@@ -22,6 +22,23 @@
 //! which an accumulator of `p` per frame crosses an integer, so 0.25 hits
 //! the 4th, 8th, 12th, ... matching frame; a delay holds every frame back
 //! until `send time + delay_ns`.
+//!
+//! # Timed pairs
+//!
+//! [`LoopbackBus::pair_timed`] puts a CAN [`Wire`] model between the two
+//! endpoints: a frame becomes receivable at the end of its modelled
+//! transmission (its `t_rx_ns` is that instant), frames cross one at a
+//! time at the bus's bit rate, the lowest id wins when several are pending
+//! as the wire goes idle, and each endpoint's transmit queue holds
+//! `capacity` frames not yet through an arbitration ([`BusError::TxFull`]
+//! beyond). A receiver whose ring is full loses the frame
+//! ([`LoopbackStats::rx_overflow`]), as a controller's receive FIFO.
+//! Sends take no lock and never wait for the other thread: see the
+//! `timed` module for who advances the shared model and why that is
+//! safe on two real-time threads. The fault filter acts before the wire
+//! (a delay submits the frame to the wire `delay_ns` late). With
+//! [`LoopbackBus::pair`] none of this exists: the untimed path only tests
+//! that the endpoint has no wire.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering, fence};
 use std::sync::{Arc, Mutex, PoisonError};
@@ -31,6 +48,10 @@ use std::time::Duration;
 use ringbuf::traits::{Consumer, Producer, Split};
 use ringbuf::{HeapCons, HeapProd, HeapRb};
 
+use vsc_proto::busload::{Bitrate, Stuffing};
+
+use crate::timed::{Kick, REPOLL_NS, SharedWire};
+use crate::wire::Wire;
 use crate::{Bus, BusError, Frame, RxFrame, monotonic_ns};
 
 /// Deterministic faults applied to the frames an endpoint sends.
@@ -68,6 +89,15 @@ pub struct LoopbackStats {
     pub corrupted: u64,
     /// Sends refused because the queue was full.
     pub tx_full: u64,
+    /// Timed pairs: frames of this endpoint that won an arbitration (their
+    /// delivery time is fixed; they are in the peer's receive ring).
+    pub delivered: u64,
+    /// Timed pairs: longest wait of one of this endpoint's frames for the
+    /// wire, from send to the start of its transmission \[ns\].
+    pub max_queue_delay_ns: u64,
+    /// Timed pairs: frames to this endpoint lost because its receive ring
+    /// was full.
+    pub rx_overflow: u64,
 }
 
 /// Wake-up state of one direction's receiver.
@@ -98,15 +128,23 @@ impl Chan {
     }
 }
 
-/// A frame in flight and when it may be received.
+/// A frame in flight and when it may be received (in a timed pair's
+/// staging queue: when it was submitted).
 #[derive(Clone, Copy, Debug)]
-struct Slot {
-    frame: Frame,
-    ready_ns: u64,
+pub(crate) struct Slot {
+    pub(crate) frame: Frame,
+    pub(crate) ready_ns: u64,
+}
+
+/// The wire of a timed pair and this endpoint's node on it.
+struct TimedEnd {
+    shared: Arc<SharedWire>,
+    node: usize,
 }
 
 /// One endpoint of an in-process bus (see the module documentation).
 pub struct LoopbackBus {
+    /// To the peer's receive ring; in a timed pair to the staging queue.
     tx: HeapProd<Slot>,
     rx: HeapCons<Slot>,
     /// Direction this endpoint sends on (the peer receives).
@@ -122,6 +160,8 @@ pub struct LoopbackBus {
     drop_acc: f64,
     corrupt_acc: f64,
     stats: LoopbackStats,
+    /// `Some` in a timed pair.
+    timed: Option<TimedEnd>,
 }
 
 impl core::fmt::Debug for LoopbackBus {
@@ -154,10 +194,51 @@ impl LoopbackBus {
             drop_acc: 0.0,
             corrupt_acc: 0.0,
             stats: LoopbackStats::default(),
+            timed: None,
         };
         let a = end(ab_tx, ba_rx, &ab, &ba);
         let b = end(ba_tx, ab_rx, &ba, &ab);
         (a, b)
+    }
+
+    /// Two endpoints joined by a modelled CAN wire of `bitrate` (frame
+    /// times with `stuffing`, see [`crate::wire`]): each has `capacity`
+    /// (at least 1) transmit buffers and a receive ring of `capacity`
+    /// frames. The first endpoint is node 0, the second node 1. All memory
+    /// is allocated here. A [`Bitrate::Virtual`] wire takes no time but
+    /// still serialises and arbitrates.
+    pub fn pair_timed(
+        capacity: usize,
+        bitrate: Bitrate,
+        stuffing: Stuffing,
+    ) -> (LoopbackBus, LoopbackBus) {
+        let cap = capacity.max(1);
+        let (a_stage, a_stage_rx) = HeapRb::<Slot>::new(cap).split();
+        let (b_stage, b_stage_rx) = HeapRb::<Slot>::new(cap).split();
+        let (a_out, a_rx) = HeapRb::<Slot>::new(cap).split();
+        let (b_out, b_rx) = HeapRb::<Slot>::new(cap).split();
+        let shared = Arc::new(SharedWire::new(
+            Wire::with_nodes(bitrate, stuffing, 2, cap),
+            [a_stage_rx, b_stage_rx],
+            [a_out, b_out],
+        ));
+        // The untimed pair's wake-up machinery, over the new rings.
+        let (mut a, mut b) = Self::pair(1);
+        a.tx = a_stage;
+        a.rx = a_rx;
+        b.tx = b_stage;
+        b.rx = b_rx;
+        a.timed = Some(TimedEnd {
+            shared: Arc::clone(&shared),
+            node: 0,
+        });
+        b.timed = Some(TimedEnd { shared, node: 1 });
+        (a, b)
+    }
+
+    /// The modelled bus of a timed pair (`None` for [`LoopbackBus::pair`]).
+    pub fn is_timed(&self) -> bool {
+        self.timed.is_some()
     }
 
     /// Sets the faults applied to frames this endpoint sends from now on
@@ -179,7 +260,74 @@ impl LoopbackBus {
 
     /// This endpoint's counters.
     pub fn stats(&self) -> LoopbackStats {
-        self.stats
+        let mut s = self.stats;
+        if let Some(t) = &self.timed {
+            let sh = &t.shared;
+            s.delivered = sh.delivered[t.node].load(Ordering::Relaxed);
+            s.max_queue_delay_ns = sh.max_queue_delay_ns[t.node].load(Ordering::Relaxed);
+            s.rx_overflow = sh.rx_overflow[t.node].load(Ordering::Relaxed);
+        }
+        s
+    }
+
+    /// Timed pair: advances the shared wire (never waits) and wakes the
+    /// peer if it got a frame or the next arbitration moved earlier.
+    fn kick_wire(&mut self) {
+        let Some(t) = &self.timed else { return };
+        let k: Kick = t.shared.kick();
+        let peer = 1 - t.node;
+        if k.to_node[peer] || k.next_earlier {
+            self.wake_peer();
+        }
+    }
+
+    /// Timed pair: queues `frame` for the wire, submitted at `submit_ns`.
+    fn send_timed(&mut self, frame: Frame, submit_ns: u64) -> Result<(), BusError> {
+        let Some(t) = &self.timed else {
+            return Err(BusError::Closed);
+        };
+        let (sh, node) = (Arc::clone(&t.shared), t.node);
+        if sh.in_flight[node].load(Ordering::Acquire) >= sh.capacity {
+            // Frames whose arbitration has come free their buffers.
+            self.kick_wire();
+            if sh.in_flight[node].load(Ordering::Acquire) >= sh.capacity {
+                self.stats.tx_full += 1;
+                return Err(BusError::TxFull);
+            }
+        }
+        // Counted before the push, so the holder's decrement never underflows.
+        sh.in_flight[node].fetch_add(1, Ordering::AcqRel);
+        let slot = Slot {
+            frame,
+            ready_ns: submit_ns,
+        };
+        if self.tx.try_push(slot).is_err() {
+            sh.in_flight[node].fetch_sub(1, Ordering::AcqRel);
+            self.stats.tx_full += 1;
+            return Err(BusError::TxFull);
+        }
+        self.stats.sent += 1;
+        self.kick_wire();
+        Ok(())
+    }
+
+    /// Timed pair: nothing of the peer's can still arrive (its frames have
+    /// all been through an arbitration). Always true for an untimed pair.
+    fn peer_drained(&self) -> bool {
+        self.timed
+            .as_ref()
+            .is_none_or(|t| t.shared.in_flight[1 - t.node].load(Ordering::Acquire) == 0)
+    }
+
+    /// Timed pair: when the wire must next be polled (never sooner than
+    /// [`REPOLL_NS`] after `now`); `u64::MAX` for an untimed pair.
+    fn wire_wake_ns(&self, now: u64) -> u64 {
+        self.timed.as_ref().map_or(u64::MAX, |t| {
+            t.shared
+                .next_start_ns
+                .load(Ordering::SeqCst)
+                .max(now.saturating_add(REPOLL_NS))
+        })
     }
 
     /// Makes the calling thread the one the peer wakes (cheap when unchanged).
@@ -259,6 +407,9 @@ impl Bus for LoopbackBus {
             }
             ready_ns = ready_ns.saturating_add(self.faults.delay_ns);
         }
+        if self.timed.is_some() {
+            return self.send_timed(frame, ready_ns);
+        }
         if self.tx.try_push(Slot { frame, ready_ns }).is_err() {
             self.stats.tx_full += 1;
             return Err(BusError::TxFull);
@@ -270,12 +421,16 @@ impl Bus for LoopbackBus {
 
     fn recv_until(&mut self, deadline_ns: u64) -> Result<Option<RxFrame>, BusError> {
         loop {
+            self.kick_wire();
             let now = monotonic_ns();
             let head_ready = match self.pop_ready(now) {
                 Ok(rx) => return Ok(Some(rx)),
                 Err(head) => head,
             };
-            if head_ready.is_none() && self.rx_chan.sender_closed.load(Ordering::Acquire) {
+            if head_ready.is_none()
+                && self.rx_chan.sender_closed.load(Ordering::Acquire)
+                && self.peer_drained()
+            {
                 // Closed after the last push: a final re-check drains it.
                 return match self.pop_ready(u64::MAX) {
                     Ok(rx) => Ok(Some(rx)),
@@ -291,12 +446,16 @@ impl Bus for LoopbackBus {
             // Re-read the clock: a frame pushed since `now` was read carries a
             // later ready time and must not look delayed (its sender may have
             // seen `waiting` still false and not woken us).
+            let wire_wake = self.wire_wake_ns(now);
             let (must_wait, wake_at) = match self.rx.try_peek() {
                 None => (
-                    !self.rx_chan.sender_closed.load(Ordering::Acquire),
-                    deadline_ns,
+                    !self.rx_chan.sender_closed.load(Ordering::Acquire) || !self.peer_drained(),
+                    deadline_ns.min(wire_wake),
                 ),
-                Some(s) => (s.ready_ns > monotonic_ns(), s.ready_ns.min(deadline_ns)),
+                Some(s) => (
+                    s.ready_ns > monotonic_ns(),
+                    s.ready_ns.min(deadline_ns).min(wire_wake),
+                ),
             };
             if must_wait {
                 let left = wake_at.saturating_sub(monotonic_ns());
@@ -518,5 +677,196 @@ mod tests {
         assert_eq!((r1.frame.data[0], r2.frame.data[0]), (1, 2));
         assert!(r1.t_rx_ns >= t0 + 30 * MS && now >= t0 + 30 * MS);
         assert!(now - t0 < 500 * MS, "woke late: {} ns", now - t0);
+    }
+
+    /// 2 kbit/s: 67.5 ms per 8-byte frame, long enough that two threads
+    /// reach the wire within one frame time on a loaded machine.
+    const SLOW: Bitrate = Bitrate::Classic { bps: 2_000 };
+    const SLOW_FRAME_NS: u64 = 67_500_000;
+    const US: u64 = 1_000;
+
+    fn slow_pair(capacity: usize) -> (LoopbackBus, LoopbackBus) {
+        LoopbackBus::pair_timed(capacity, SLOW, Stuffing::WorstCase)
+    }
+
+    #[test]
+    fn timed_frames_cross_one_at_a_time_and_a_full_tx_queue_refuses() {
+        let (mut a, mut b) = slow_pair(4);
+        assert!(a.is_timed() && !LoopbackBus::pair(1).0.is_timed());
+        let t0 = monotonic_ns();
+        // The first wins the idle wire at once and frees its buffer; four
+        // more wait in the 4 buffers; the sixth finds them full.
+        for i in 0..5 {
+            a.send(&frame(0x100, i)).expect("room");
+        }
+        assert_eq!(a.send(&frame(0x100, 5)), Err(BusError::TxFull));
+        let sent_by = monotonic_ns();
+        assert!(
+            sent_by - t0 < SLOW_FRAME_NS,
+            "a stall of {} ns",
+            sent_by - t0
+        );
+        assert_eq!(
+            b.try_recv(),
+            Ok(None),
+            "nothing before the first frame ends"
+        );
+        let mut got = Vec::new();
+        for _ in 0..5 {
+            let rx = b
+                .recv_until(monotonic_ns() + 5_000 * MS)
+                .expect("open")
+                .expect("within 5 s");
+            assert!(
+                monotonic_ns() >= rx.t_rx_ns,
+                "received before its delivery time"
+            );
+            got.push(rx);
+        }
+        let first = got[0].t_rx_ns;
+        assert!(first >= t0 + SLOW_FRAME_NS && first <= sent_by + SLOW_FRAME_NS);
+        // Back to back on a busy wire: exactly one frame time apart.
+        for (i, rx) in got.iter().enumerate() {
+            assert_eq!(rx.frame.data[0], i as u8);
+            assert_eq!(rx.t_rx_ns, first + i as u64 * SLOW_FRAME_NS, "frame {i}");
+        }
+        let s = a.stats();
+        assert_eq!((s.sent, s.tx_full, s.delivered), (5, 1, 5));
+        // The fifth waited for the four before it.
+        assert!(s.max_queue_delay_ns >= 4 * SLOW_FRAME_NS - (sent_by - t0));
+        assert_eq!(b.stats().received, 5);
+    }
+
+    #[test]
+    fn timed_arbitration_lets_the_lower_id_of_another_thread_go_first() {
+        // Retried only if the machine stalls a thread for a whole frame time
+        // (then the scenario did not happen and proves nothing).
+        for _attempt in 0..3 {
+            let (mut a, mut b) = slow_pair(8);
+            let t_busy = monotonic_ns();
+            a.send(&frame(0x140, 0)).expect("room"); // occupies the wire
+            let barrier = std::sync::Arc::new(std::sync::Barrier::new(2));
+            let bar = std::sync::Arc::clone(&barrier);
+            let other = thread::spawn(move || {
+                bar.wait();
+                b.send(&frame(0x100, 1)).expect("room");
+                let done = monotonic_ns();
+                let mut rx = Vec::new();
+                for _ in 0..2 {
+                    rx.push(
+                        b.recv_until(monotonic_ns() + 5_000 * MS)
+                            .expect("open")
+                            .expect("within 5 s"),
+                    );
+                }
+                (rx, done, b.stats())
+            });
+            barrier.wait();
+            a.send(&frame(0x120, 2)).expect("room");
+            let a_done = monotonic_ns();
+            let from_b = a
+                .recv_until(monotonic_ns() + 5_000 * MS)
+                .expect("open")
+                .expect("within 5 s");
+            let (to_b, b_done, b_stats) = other.join().expect("thread");
+            let end0 = to_b[0].t_rx_ns;
+            assert_eq!(to_b[0].frame.id, 0x140);
+            assert!(end0 >= t_busy + SLOW_FRAME_NS);
+            if a_done.max(b_done) >= end0 {
+                continue;
+            }
+            // Both pending as the wire went idle at end0: 0x100 (from b)
+            // wins over 0x120 (from a, sent by a first or not).
+            assert_eq!(from_b.frame.id, 0x100);
+            assert_eq!(from_b.t_rx_ns, end0 + SLOW_FRAME_NS);
+            assert_eq!(to_b[1].frame.id, 0x120);
+            assert_eq!(to_b[1].t_rx_ns, end0 + 2 * SLOW_FRAME_NS);
+            assert_eq!(b_stats.delivered, 1);
+            assert!(a.stats().max_queue_delay_ns >= SLOW_FRAME_NS);
+            return;
+        }
+        panic!("three attempts stalled for a whole frame time (67.5 ms)");
+    }
+
+    #[test]
+    fn timed_ping_pong_at_1_mbit_takes_at_least_two_frame_times() {
+        const N: u64 = 300;
+        let (mut a, mut b) =
+            LoopbackBus::pair_timed(8, Bitrate::Classic { bps: 1_000_000 }, Stuffing::WorstCase);
+        let echo = thread::spawn(move || {
+            for _ in 0..N {
+                let rx = b
+                    .recv_until(monotonic_ns() + 2_000 * MS)
+                    .expect("open")
+                    .expect("ping in time");
+                assert!(monotonic_ns() >= rx.t_rx_ns);
+                b.send(&rx.frame).expect("room");
+            }
+            b.stats()
+        });
+        let t0 = monotonic_ns();
+        let mut min_rtt = u64::MAX;
+        for i in 0..N {
+            let f = frame(0x100, i as u8);
+            let t_send = monotonic_ns();
+            a.send(&f).expect("room");
+            let back = a
+                .recv_until(monotonic_ns() + 2_000 * MS)
+                .expect("open")
+                .expect("pong in time");
+            assert_eq!(back.frame, f);
+            assert!(monotonic_ns() >= back.t_rx_ns);
+            min_rtt = min_rtt.min(back.t_rx_ns - t_send);
+        }
+        let total = monotonic_ns() - t0;
+        let b_stats = echo.join().expect("echo thread");
+        println!(
+            "timed ping-pong at 1 Mbit/s: {N} round trips in {:.1} ms, min {:.1} us",
+            total as f64 / 1e6,
+            min_rtt as f64 / 1e3
+        );
+        // Two 135 us frames per round trip, never less.
+        assert!(min_rtt >= 270 * US, "round trip {min_rtt} ns");
+        assert!(total >= N * 270 * US);
+        // Each frame found the wire idle: no queueing.
+        let s = a.stats();
+        assert_eq!((s.delivered, s.max_queue_delay_ns), (N, 0));
+        assert_eq!((b_stats.delivered, b_stats.max_queue_delay_ns), (N, 0));
+    }
+
+    #[test]
+    fn timed_peer_drop_delivers_the_frames_on_the_wire_then_closes() {
+        let (mut a, mut b) = slow_pair(4);
+        let t0 = monotonic_ns();
+        a.send(&frame(1, 1)).expect("room");
+        a.send(&frame(1, 2)).expect("room");
+        drop(a);
+        assert_eq!(b.send(&frame(2, 2)), Err(BusError::Closed));
+        for want in [1, 2] {
+            let rx = b
+                .recv_until(t0 + 5_000 * MS)
+                .expect("still on the wire")
+                .expect("within 5 s");
+            assert_eq!(rx.frame.data[0], want);
+            assert!(rx.t_rx_ns >= t0 + u64::from(want) * SLOW_FRAME_NS);
+        }
+        assert_eq!(b.try_recv(), Err(BusError::Closed));
+    }
+
+    #[test]
+    fn timed_receiver_that_does_not_read_loses_frames_at_its_ring() {
+        // Capacity 2 both ways; the wire never backs up at 0 bit time, so
+        // the receiver's ring is what fills.
+        let (mut a, mut b) = LoopbackBus::pair_timed(2, Bitrate::Virtual, Stuffing::WorstCase);
+        for i in 0..5 {
+            a.send(&frame(0x100, i))
+                .expect("the wire frees each buffer at once");
+        }
+        assert_eq!(b.stats().rx_overflow, 3);
+        let got: Vec<u8> = std::iter::from_fn(|| b.try_recv().expect("open"))
+            .map(|r| r.frame.data[0])
+            .collect();
+        assert_eq!(got, [0, 1]);
+        assert_eq!(a.stats().delivered, 5);
     }
 }
