@@ -113,6 +113,34 @@ pub fn from_str(text: &str, default_name: &str) -> Result<Settings, SettingsErro
     })
 }
 
+/// Test only (`vscd --emulate --force-bus-budget`): as [`load`], but a loop
+/// rate the configured bus cannot carry is let through (`bus_load` then
+/// holds the planned load, above the ceiling), so an emulated run on a
+/// modelled bus shows what the budget prevents. Every other check stands.
+#[doc(hidden)]
+pub fn load_over_budget(path: Option<&Path>) -> Result<Settings, SettingsError> {
+    let (text, name) = match path {
+        None => (DEFAULT_CONFIG.to_string(), DEFAULT_NAME.to_string()),
+        Some(p) => vsc_config::validate::read_file(p)?,
+    };
+    match from_str(&text, &name) {
+        Err(SettingsError::BusLoad { .. }) => {
+            let file = parse_daemon_str(&text, &name)?;
+            let base = CanBase::new(file.bus.base_id)?;
+            let bitrate = Bitrate::from_rates(file.bus.bitrate, file.bus.fd_data_bitrate);
+            let traffic = vsc_proto::busload::loop_traffic(file.rig.controller.f_sample_hz);
+            Ok(Settings {
+                bus_load: vsc_proto::bus_load(bitrate, &traffic),
+                file,
+                base,
+                bitrate,
+                text,
+            })
+        }
+        r => r,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -144,5 +172,37 @@ mod tests {
         let e = from_str(&fd, "t").expect_err("FD 1/5 does not carry 20 kHz");
         let max = e.max_rate_hz().expect("a bus-load error");
         assert!(max > 6_000.0 && max < 8_000.0, "{max}");
+    }
+
+    #[test]
+    fn load_over_budget_lets_only_the_budget_through() {
+        let dir = std::env::temp_dir().join(format!("vscd-over-budget-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let over = dir.join("over.toml");
+        std::fs::write(
+            &over,
+            format!("{DEFAULT_CONFIG}\n[bus]\nbitrate = 1000000\n"),
+        )
+        .expect("write");
+        assert!(load(Some(&over)).is_err());
+        let s = load_over_budget(Some(&over)).expect("the budget is forced");
+        assert_eq!(s.bitrate, Bitrate::Classic { bps: 1_000_000 });
+        // 20 kHz x 2 x 135 us + 200 Hz x 135 us = 542.7 %.
+        assert!(
+            (s.bus_load.load - 5.427).abs() < 1e-9,
+            "{}",
+            s.bus_load.load
+        );
+        let bad = dir.join("bad.toml");
+        std::fs::write(&bad, format!("{DEFAULT_CONFIG}\n[bus]\nbitrate = 5\n")).expect("write");
+        assert!(matches!(
+            load_over_budget(Some(&bad)),
+            Err(SettingsError::Config(_))
+        ));
+        assert_eq!(
+            load_over_budget(None).expect("default").bitrate,
+            Bitrate::Virtual
+        );
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

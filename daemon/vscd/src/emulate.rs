@@ -17,14 +17,27 @@
 //! are stretched to seconds and overruns never fault. In realtime they are
 //! at least 100 ms: both ends share one process, and a stall of it (this
 //! shared box has 10-16 ms ones) is not a lost bus; both faults latch.
+//!
+//! With `bus.bitrate > 0` the two ends are joined by a modelled CAN wire of
+//! that bit rate (`LoopbackBus::pair_timed`, worst-case stuffing, CAN FD
+//! data phase with `bus.fd_data_bitrate`): frames take their time on the
+//! wire, one at a time, lowest id first, and queue behind each other. The
+//! model runs on the wall clock. In realtime the stage's periods do too,
+//! so the run sees the bus's latency and backlog as a rig would. In
+//! lockstep the stage waits for each answer whatever it costs: the plant
+//! sees no latency, the control result is that of the virtual bus, and
+//! only the wall time per period grows (at least a Samples and a Duty
+//! frame time, 270 us at 1 Mbit/s). A bit rate of 0 (vcan) keeps the plain
+//! loopback, unchanged.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
 
-use vsc_bus::{BusError, LoopbackBus};
+use vsc_bus::{BusError, LoopbackBus, LoopbackStats};
 use vsc_config::daemon::Timing;
 use vsc_emu::{EmuClock, EmuConfig, EmuStats, Emulator};
 use vsc_plant::Load;
+use vsc_proto::{Bitrate, Stuffing};
 
 pub use vsc_emu::sequence::{SeqEvent, Sequencer, StageSide, acting_sample, paper_sequence};
 
@@ -55,6 +68,9 @@ pub struct EmulateReport {
     pub run: RunReport,
     /// The emulator's counters.
     pub emu: EmuStats,
+    /// The stage's end of the in-process bus (on a modelled wire: its
+    /// queueing, see [`LoopbackStats`]).
+    pub stage_bus: LoopbackStats,
 }
 
 /// Runs the daemon against the emulator; `signals` are the process's signal flags.
@@ -88,7 +104,10 @@ pub fn run(
     let seq = Sequencer::new(events, dt, duration, Arc::clone(&stop));
     let applied = seq.applied();
 
-    let (daemon_end, stage_end) = LoopbackBus::pair(LOOPBACK_CAPACITY);
+    let (daemon_end, stage_end) = match settings.bitrate {
+        Bitrate::Virtual => LoopbackBus::pair(LOOPBACK_CAPACITY),
+        bitrate => LoopbackBus::pair_timed(LOOPBACK_CAPACITY, bitrate, Stuffing::WorstCase),
+    };
     let emu_cfg = EmuConfig {
         plant: f.rig.plant,
         vo0_v: f.daemon.vo_init_v,
@@ -121,7 +140,7 @@ pub fn run(
             let _ = crate::rt::setup(&stage_rt);
             let mut side = StageSide::new(stage_end, base, seq);
             let r = emulator.run(&mut side, &emu_stop2);
-            (r, emulator.stats())
+            (r, emulator.stats(), side.into_inner().stats())
         })
         .map_err(|e| SessionError::Thread(e.to_string()))?;
 
@@ -135,7 +154,7 @@ pub fn run(
         seq_now as f64 * dt
     });
     emu_stop.store(true, Relaxed);
-    let (emu_result, emu_stats) = emu_thread
+    let (emu_result, emu_stats, stage_bus) = emu_thread
         .join()
         .map_err(|_| SessionError::Thread("the emulator thread panicked".into()))?;
     let mut run = result?;
@@ -158,5 +177,6 @@ pub fn run(
     Ok(EmulateReport {
         run,
         emu: emu_stats,
+        stage_bus,
     })
 }

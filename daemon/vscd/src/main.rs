@@ -12,7 +12,10 @@
 //! - `--json FILE` also writes the summary as JSON;
 //! - telemetry on zenoh per `[telemetry]` (default: peer on
 //!   tcp/127.0.0.1:7447), `--no-telemetry` turns it off;
-//! - `--mcap DIR` records the run as MCAP files in DIR (`[record]`).
+//! - `--mcap DIR` records the run as MCAP files in DIR (`[record]`);
+//! - `--force-bus-budget` (hidden, test only) lets `--emulate` run a loop
+//!   rate over the bus-load budget, on the modelled bus of `bus.bitrate`,
+//!   to show what the budget prevents (`tests/modelled_bus.rs`).
 //!
 //! Exit codes: 0 ok, 1 other, 2 configuration error, 3 bus error, 4 stopped
 //! (SIGINT/SIGTERM or end of run) while a fault was latched.
@@ -69,6 +72,10 @@ struct Cli {
     /// Do not publish telemetry on zenoh (overrides telemetry.enabled).
     #[arg(long)]
     no_telemetry: bool,
+    /// Test only: with --emulate, run a loop rate over the bus-load budget
+    /// (on the modelled bus of bus.bitrate, to see it fail).
+    #[arg(long, hide = true, requires = "emulate")]
+    force_bus_budget: bool,
 }
 
 /// The load steps of the `[daemon]` sequence on the stage's sample axis, as
@@ -167,10 +174,22 @@ fn main() -> ExitCode {
             Err(e) => fail(&Error::from(e)),
         };
     }
-    let mut settings = match config::load(cli.config.as_deref()) {
+    let loaded = if cli.force_bus_budget {
+        config::load_over_budget(cli.config.as_deref())
+    } else {
+        config::load(cli.config.as_deref())
+    };
+    let mut settings = match loaded {
         Ok(s) => s,
         Err(e) => return fail(&Error::from(e)),
     };
+    if cli.force_bus_budget && settings.bus_load.load > settings.file.bus.max_bus_load {
+        eprintln!(
+            "vscd: warning: --force-bus-budget (test only): bus load {:.1} % over the {:.0} % budget",
+            settings.bus_load.load * 100.0,
+            settings.file.bus.max_bus_load * 100.0
+        );
+    }
     if let Some(t) = &cli.timing {
         settings.file.rt.timing = match t.as_str() {
             "timer" => vsc_config::daemon::Timing::Timer,
@@ -229,6 +248,18 @@ fn main() -> ExitCode {
                 r.emu.commands_applied,
                 r.emu.max_vo_v
             );
+            let b = &r.stage_bus;
+            let text = if settings.bitrate == vsc_proto::Bitrate::Virtual {
+                text
+            } else {
+                format!(
+                    "{text}  modelled bus: stage sent {} frames, {} through arbitration, {} refused (TX full), max queueing delay {:.3} ms\n",
+                    b.sent,
+                    b.delivered,
+                    b.tx_full,
+                    b.max_queue_delay_ns as f64 / 1e6
+                )
+            };
             (text, end)
         })
     } else {
