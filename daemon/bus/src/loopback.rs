@@ -691,50 +691,125 @@ mod tests {
 
     #[test]
     fn timed_frames_cross_one_at_a_time_and_a_full_tx_queue_refuses() {
-        let (mut a, mut b) = slow_pair(4);
-        assert!(a.is_timed() && !LoopbackBus::pair(1).0.is_timed());
-        let t0 = monotonic_ns();
-        // The first wins the idle wire at once and frees its buffer; four
-        // more wait in the 4 buffers; the sixth finds them full.
-        for i in 0..5 {
-            a.send(&frame(0x100, i)).expect("room");
-        }
-        assert_eq!(a.send(&frame(0x100, 5)), Err(BusError::TxFull));
-        let sent_by = monotonic_ns();
-        assert!(
-            sent_by - t0 < SLOW_FRAME_NS,
-            "a stall of {} ns",
-            sent_by - t0
-        );
-        assert_eq!(
-            b.try_recv(),
-            Ok(None),
-            "nothing before the first frame ends"
-        );
-        let mut got = Vec::new();
-        for _ in 0..5 {
-            let rx = b
-                .recv_until(monotonic_ns() + 5_000 * MS)
-                .expect("open")
-                .expect("within 5 s");
-            assert!(
-                monotonic_ns() >= rx.t_rx_ns,
-                "received before its delivery time"
+        // Retried only if the machine stalls this thread for a frame time
+        // while it sends (then the first frame is over before the others
+        // are queued, and the spacing below does not apply).
+        for _attempt in 0..3 {
+            let (mut a, mut b) = slow_pair(4);
+            assert!(a.is_timed() && !LoopbackBus::pair(1).0.is_timed());
+            let t0 = monotonic_ns();
+            // The first wins the idle wire at once and frees its buffer; four
+            // more wait in the 4 buffers; the sixth finds them full.
+            for i in 0..5 {
+                a.send(&frame(0x100, i)).expect("room");
+            }
+            let sixth = a.send(&frame(0x100, 5));
+            let sent_by = monotonic_ns();
+            if sent_by - t0 >= SLOW_FRAME_NS {
+                continue;
+            }
+            assert_eq!(sixth, Err(BusError::TxFull));
+            assert_eq!(
+                b.try_recv(),
+                Ok(None),
+                "nothing before the first frame ends"
             );
-            got.push(rx);
+            let mut got = Vec::new();
+            for _ in 0..5 {
+                let rx = b
+                    .recv_until(monotonic_ns() + 5_000 * MS)
+                    .expect("open")
+                    .expect("within 5 s");
+                assert!(
+                    monotonic_ns() >= rx.t_rx_ns,
+                    "received before its delivery time"
+                );
+                got.push(rx);
+            }
+            let first = got[0].t_rx_ns;
+            assert!(first >= t0 + SLOW_FRAME_NS && first <= sent_by + SLOW_FRAME_NS);
+            // Back to back on a busy wire: exactly one frame time apart.
+            for (i, rx) in got.iter().enumerate() {
+                assert_eq!(rx.frame.data[0], i as u8);
+                assert_eq!(rx.t_rx_ns, first + i as u64 * SLOW_FRAME_NS, "frame {i}");
+            }
+            let s = a.stats();
+            assert_eq!((s.sent, s.tx_full, s.delivered), (5, 1, 5));
+            // The fifth waited for the four before it.
+            assert!(s.max_queue_delay_ns >= 4 * SLOW_FRAME_NS - (sent_by - t0));
+            assert_eq!(b.stats().received, 5);
+            return;
         }
-        let first = got[0].t_rx_ns;
-        assert!(first >= t0 + SLOW_FRAME_NS && first <= sent_by + SLOW_FRAME_NS);
-        // Back to back on a busy wire: exactly one frame time apart.
-        for (i, rx) in got.iter().enumerate() {
-            assert_eq!(rx.frame.data[0], i as u8);
-            assert_eq!(rx.t_rx_ns, first + i as u64 * SLOW_FRAME_NS, "frame {i}");
+        panic!("three attempts stalled for a whole frame time (67.5 ms)");
+    }
+
+    #[test]
+    fn timed_two_busy_threads_share_one_wire_and_account_for_every_frame() {
+        const N: u8 = 200;
+        const FRAME: u64 = 135 * US;
+        let (a, b) =
+            LoopbackBus::pair_timed(64, Bitrate::Classic { bps: 1_000_000 }, Stuffing::WorstCase);
+        // Each thread offers its N frames in bursts until its 64 buffers
+        // are full, while receiving the other's.
+        let done = std::sync::Arc::new(std::sync::Barrier::new(2));
+        let node = |mut bus: LoopbackBus, id: u16| {
+            let done = std::sync::Arc::clone(&done);
+            thread::spawn(move || {
+                let (mut next, mut got) = (0u8, Vec::new());
+                let t_end = monotonic_ns() + 10_000 * MS;
+                let other_done = |bus: &LoopbackBus, got: &Vec<RxFrame>| {
+                    got.len() as u64 + bus.stats().rx_overflow >= u64::from(N)
+                };
+                while (next < N || !other_done(&bus, &got)) && monotonic_ns() < t_end {
+                    while next < N {
+                        match bus.send(&frame(id, next)) {
+                            Ok(()) => next += 1,
+                            Err(BusError::TxFull) => break,
+                            Err(e) => panic!("{e}"),
+                        }
+                    }
+                    while let Some(rx) = bus.try_recv().expect("open") {
+                        got.push(rx);
+                    }
+                    if let Some(rx) = bus.recv_until(monotonic_ns() + 20 * US).expect("open") {
+                        got.push(rx);
+                    }
+                }
+                // Counters once the other side is through too.
+                done.wait();
+                (got, bus.stats())
+            })
+        };
+        let ta = node(a, 0x200);
+        let tb = node(b, 0x100);
+        let (from_b, sa) = ta.join().expect("thread a");
+        let (from_a, sb) = tb.join().expect("thread b");
+        // Every frame went over the wire; each one either reached the
+        // receiver, in order, or is counted lost at its full receive ring
+        // (a receiving thread stalled for 64 frame times, 8.6 ms).
+        assert_eq!((sa.sent, sb.sent), (u64::from(N), u64::from(N)));
+        assert_eq!((sa.delivered, sb.delivered), (u64::from(N), u64::from(N)));
+        for (got, id, lost) in [
+            (&from_b, 0x100, sa.rx_overflow),
+            (&from_a, 0x200, sb.rx_overflow),
+        ] {
+            assert_eq!(got.len() as u64 + lost, u64::from(N), "id {id:#x}");
+            assert!(got.iter().all(|r| r.frame.id == id));
+            assert!(
+                got.windows(2)
+                    .all(|w| w[1].frame.data[0] > w[0].frame.data[0]),
+                "id {id:#x} out of order"
+            );
         }
-        let s = a.stats();
-        assert_eq!((s.sent, s.tx_full, s.delivered), (5, 1, 5));
-        // The fifth waited for the four before it.
-        assert!(s.max_queue_delay_ns >= 4 * SLOW_FRAME_NS - (sent_by - t0));
-        assert_eq!(b.stats().received, 5);
+        // Both directions on one wire: no two frames ever overlap.
+        let mut ends: Vec<u64> = from_a.iter().chain(&from_b).map(|r| r.t_rx_ns).collect();
+        ends.sort_unstable();
+        let min_gap = ends.windows(2).map(|w| w[1] - w[0]).min().unwrap_or(0);
+        assert!(min_gap >= FRAME, "two deliveries {min_gap} ns apart");
+        // The first burst filled the buffers; a's frames (the higher id)
+        // queued behind b's.
+        assert!(sa.tx_full > 0 && sb.tx_full > 0, "{sa:?} {sb:?}");
+        assert!(sa.max_queue_delay_ns >= 32 * FRAME, "{sa:?}");
     }
 
     #[test]
