@@ -236,7 +236,8 @@ impl LoopbackBus {
         (a, b)
     }
 
-    /// The modelled bus of a timed pair (`None` for [`LoopbackBus::pair`]).
+    /// Whether this endpoint is on a modelled wire
+    /// ([`LoopbackBus::pair_timed`]), not a plain [`LoopbackBus::pair`].
     pub fn is_timed(&self) -> bool {
         self.timed.is_some()
     }
