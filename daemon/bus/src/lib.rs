@@ -12,6 +12,11 @@
 //!   encoded [`Frame`]s through `ringbuf` SPSC queues, for `vscd --emulate`
 //!   and the lockstep tests.
 //!
+//! - [`wire`]: a sans-IO model of a CAN wire (frame times from
+//!   `vsc_proto::busload`, one frame at a time, arbitration by id), which
+//!   [`LoopbackBus::pair_timed`] puts between the two loopback endpoints so
+//!   an emulated run sees the latency and queueing of a real bit rate.
+//!
 //! Time is CLOCK_MONOTONIC nanoseconds everywhere ([`monotonic_ns`]).
 //!
 //! Implementation notes (where the contract left a choice):
@@ -26,11 +31,14 @@
 pub mod impair;
 pub mod loopback;
 pub mod socketcan_bus;
+mod timed;
+pub mod wire;
 
 pub use impair::{ImpairControl, ImpairStats, Impaired};
 pub use loopback::{FaultFilter, LoopbackBus, LoopbackStats};
 pub use socketcan_bus::{SocketCanBus, SocketCanOptions, SocketCanStats};
 pub use vsc_proto::Frame;
+pub use wire::{NodeStats, Transmission, TxOrder, Wire, WireError};
 
 /// A received frame and when it arrived (kernel timestamp where the bus has
 /// one, CLOCK_MONOTONIC ns).
