@@ -8,8 +8,8 @@
 use std::path::Path;
 
 use vsc_config::ConfigError;
-use vsc_config::daemon::{DaemonFile, parse_daemon_str};
 use vsc_config::Topology;
+use vsc_config::daemon::{DaemonFile, parse_daemon_str};
 use vsc_proto::{
     BaseError, Bitrate, BusLoad, BusLoadError, CanBase, check_loop_rate, check_outer_rate,
 };
@@ -154,9 +154,9 @@ pub fn load_over_budget(path: Option<&Path>) -> Result<Settings, SettingsError> 
             let c = &file.rig.controller;
             let traffic = match file.rig.topology {
                 Topology::Full => vsc_proto::busload::loop_traffic(c.f_sample_hz),
-                Topology::Split => vsc_proto::busload::split_traffic(
-                    c.f_sample_hz / f64::from(c.voltage_divider),
-                ),
+                Topology::Split => {
+                    vsc_proto::busload::split_traffic(c.f_sample_hz / f64::from(c.voltage_divider))
+                }
             };
             Ok(Settings {
                 bus_load: vsc_proto::bus_load(bitrate, &traffic),
@@ -216,7 +216,11 @@ mod tests {
         };
         // 2 kHz: 2 x 2000 + 200 frames/s of 135 bits = 56.7 % of 1 Mbit/s.
         let s = split(10, "bitrate = 1000000\n").expect("2 kHz split fits 1 Mbit/s");
-        assert!((s.bus_load.load - 0.567).abs() < 1e-3, "{}", s.bus_load.load);
+        assert!(
+            (s.bus_load.load - 0.567).abs() < 1e-3,
+            "{}",
+            s.bus_load.load
+        );
         assert_eq!(s.loop_period_ns(), 500_000);
         // 4 kHz does not fit classic 1 Mbit/s: the error names 2863 Hz.
         let e = split(5, "bitrate = 1000000\n").expect_err("4 kHz split on 1 Mbit/s");
@@ -228,9 +232,13 @@ mod tests {
         split(20, "bitrate = 500000\n").expect("1 kHz split fits 500 kbit/s");
         // An unknown topology names the key, the value and the choices.
         let bad = DEFAULT_CONFIG.replace("[control]\n", "[control]\ntopology = \"half\"\n");
-        let msg = from_str(&bad, "t").expect_err("unknown topology").to_string();
+        let msg = from_str(&bad, "t")
+            .expect_err("unknown topology")
+            .to_string();
         assert!(
-            msg.contains("control.topology") && msg.contains("\"half\"") && msg.contains("\"split\""),
+            msg.contains("control.topology")
+                && msg.contains("\"half\"")
+                && msg.contains("\"split\""),
             "{msg}"
         );
     }

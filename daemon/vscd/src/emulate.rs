@@ -35,12 +35,12 @@ use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
 
 use vsc_bus::{BusError, LoopbackBus, LoopbackStats};
 use vsc_config::Topology;
-use vsc_proto::MsgKind;
-use vsc_stage::StageParams;
 use vsc_config::daemon::Timing;
 use vsc_emu::{EmuClock, EmuConfig, EmuStats, Emulator};
 use vsc_plant::Load;
+use vsc_proto::MsgKind;
 use vsc_proto::{Bitrate, Stuffing};
+use vsc_stage::StageParams;
 
 pub use vsc_emu::sequence::{SeqEvent, Sequencer, StageSide, acting_sample, paper_sequence};
 

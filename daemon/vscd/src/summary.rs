@@ -113,6 +113,9 @@ pub struct Summary {
     pub base_hz: f64,
     /// Rate of the slow group (DC-bus loop) \[Hz\].
     pub slow_hz: f64,
+    /// Split topology: the daemon ran only the DC-bus loop, on the stage's
+    /// reports (no line-current samples, one rate group).
+    pub split: bool,
     /// The base group (every tick).
     pub base: GroupFigures,
     /// The slow group (ticks in which the DC-bus loop ran).
@@ -306,6 +309,7 @@ pub fn summarize(records: &[Record], out: &LoopOutcome, f: &RunFacts<'_>) -> Sum
         rt: f.rt.to_string(),
         base_hz: 1.0 / dt,
         slow_hz: 1.0 / (dt * f64::from(f.voltage_divider.max(1))),
+        split: !f.line_current,
     }
 }
 
@@ -354,13 +358,23 @@ impl fmt::Display for Summary {
                 h.thd_percent,
                 h.fundamental_peak
             )?,
+            (None, Some([a, b]), Some(vo)) => writeln!(
+                f,
+                "  steady state {a:.3}-{b:.3} s: mean v_o {vo:.2} V (line current not seen by the daemon: the stage samples it in the split topology)"
+            )?,
             _ => writeln!(f, "  steady state: not enough recorded for one grid cycle")?,
         }
         writeln!(f, "  deadlines ({}):", self.rt)?;
-        for (hz, name, g) in [
-            (self.base_hz, "current loop", &self.base),
-            (self.slow_hz, "DC-bus loop ticks", &self.slow),
-        ] {
+        // In the split topology every tick is a DC-bus loop tick: one group.
+        let groups: &[(f64, &str, &GroupFigures)] = if self.split {
+            &[(self.slow_hz, "DC-bus loop", &self.slow)]
+        } else {
+            &[
+                (self.base_hz, "current loop", &self.base),
+                (self.slow_hz, "DC-bus loop ticks", &self.slow),
+            ]
+        };
+        for &(hz, name, g) in groups {
             writeln!(
                 f,
                 "   {} kHz {name}: {} ticks, {} overruns, {} missed periods (longest run {})",

@@ -68,10 +68,16 @@ fn split_at_2_khz_fits_classic_1m_and_4_khz_fits_only_fd() {
                 &format!("\nvoltage_divider = {divider}"),
             )
             .replace("\nbitrate = 0", &format!("\nbitrate = {bitrate}"))
-            .replace("\nfd_data_bitrate = 0", &format!("\nfd_data_bitrate = {fd}"))
+            .replace(
+                "\nfd_data_bitrate = 0",
+                &format!("\nfd_data_bitrate = {fd}"),
+            )
     };
     let text = split(10, 1_000_000, 0);
-    assert!(text.contains("topology = \"split\""), "config/vscd.toml has [control]");
+    assert!(
+        text.contains("topology = \"split\""),
+        "config/vscd.toml has [control]"
+    );
     let (code, out, err) = run(&text, "split2k");
     assert_eq!(code, 0, "{err}");
     // 2 x 2000 reports/references + 200 heartbeats, 135 bits each, at 1 Mbit/s.
