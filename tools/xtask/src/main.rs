@@ -1,7 +1,8 @@
 //! `cargo xtask`: the one entry point shared by local runs and CI.
 //!
-//! - `cargo xtask test`: rustfmt check, clippy (-D warnings), the whole test
-//!   suite, then the vcan tests (natively where the kernel has vcan,
+//! - `cargo xtask test`: rustfmt check, clippy (-D warnings), the `no_std`
+//!   rule of the stage crates (also alone: `cargo xtask no-std`), the whole
+//!   test suite, then the vcan tests (natively where the kernel has vcan,
 //!   otherwise in a throwaway microVM the harness provisions itself; see
 //!   [`vm`]). `.ci/run` calls exactly this;
 //! - `cargo xtask vcan [TEST...]`: only the vcan tests (or only those named);
@@ -93,6 +94,7 @@ fn test() -> Result<()> {
         "warnings",
     ]);
     run("clippy", c)?;
+    no_std()?;
     units::verify(&workspace_root())?;
     // The lab-config test (daemon/telemetry/tests/lab_config.rs) makes its
     // throwaway TLS certificates with the openssl CLI.
@@ -113,6 +115,61 @@ fn test() -> Result<()> {
     c.args(["test", "--workspace"]);
     run("tests", c)?;
     vcan(false, &[])
+}
+
+/// Crates a stage's firmware builds from, and what their normal (non
+/// proc-macro) dependency graph may hold: the rule that keeps them `no_std`
+/// and free of allocation-heavy or std-only crates, checked on the graph
+/// rather than left to discipline.
+const NO_STD_ALLOWED: [&str; 5] = ["vsc-stage", "vsc-control", "vsc-proto", "libm", "thiserror"];
+
+/// `vsc-stage` builds as `#![no_std]` with vsc-control and vsc-proto
+/// without their `std` features, and its dependency graph (normal edges,
+/// proc macros excluded: they run on the build host) is only
+/// [`NO_STD_ALLOWED`], none of them with a `std` feature on.
+fn no_std() -> Result<()> {
+    let mut c = cargo();
+    c.args(["build", "-p", "vsc-stage"]);
+    run("no_std build of vsc-stage", c)?;
+    for (pkg, what) in [
+        ("vsc-control", "no_std build of vsc-control"),
+        ("vsc-proto", "no_std build of vsc-proto"),
+    ] {
+        let mut c = cargo();
+        c.args(["build", "-p", pkg, "--no-default-features"]);
+        run(what, c)?;
+    }
+    let out = cargo()
+        .args([
+            "tree",
+            "-p",
+            "vsc-stage",
+            "-e",
+            "normal,no-proc-macro",
+            "--prefix",
+            "none",
+            "--format",
+            "{p} {f}",
+        ])
+        .output()
+        .context("cargo tree")?;
+    anyhow::ensure!(out.status.success(), "cargo tree -p vsc-stage failed");
+    let tree = String::from_utf8_lossy(&out.stdout);
+    for line in tree.lines().filter(|l| !l.trim().is_empty()) {
+        let name = line.split_whitespace().next().unwrap_or("");
+        anyhow::ensure!(
+            NO_STD_ALLOWED.contains(&name),
+            "vsc-stage's dependency graph holds {line:?}: only {NO_STD_ALLOWED:?} may be there (stage firmware is no_std)"
+        );
+        anyhow::ensure!(
+            !line.split([' ', ',']).any(|f| f == "std"),
+            "{line:?}: the `std` feature is on in vsc-stage's dependency graph"
+        );
+    }
+    eprintln!(
+        "xtask: no_std: vsc-stage, vsc-control, vsc-proto build without std; graph {NO_STD_ALLOWED:?}"
+    );
+    Ok(())
 }
 
 fn bench() -> Result<()> {
@@ -249,9 +306,10 @@ fn main() -> Result<()> {
         Some("bench-rt") => bench::bench_rt(&workspace_root(), &args[1..]),
         Some("bench-vcan") => bench::bench_vcan(&workspace_root(), &args[1..]),
         Some("fuzz-build") => fuzz_build(&args[1..]),
+        Some("no-std") => no_std(),
         _ => {
             eprintln!(
-                "usage: cargo xtask <test|ci|vcan [TEST...]|vcan-realtime|vcan-sh SNIPPET|vcan-provision|bench|bench-rt|bench-vcan|fuzz-build [RUNS]>"
+                "usage: cargo xtask <test|ci|vcan [TEST...]|vcan-realtime|vcan-sh SNIPPET|vcan-provision|bench|bench-rt|bench-vcan|fuzz-build [RUNS]|no-std>"
             );
             std::process::exit(2)
         }
