@@ -120,6 +120,9 @@ pub struct HubConfig {
     pub state_window: usize,
     /// Sampling period \[s\].
     pub dt_s: f64,
+    /// The records hold the sampled line current (full topology); split
+    /// ones hold the stage's per-report peak, so no %I3.
+    pub line_current: bool,
     /// Ticks kept for the summary.
     pub max_records: usize,
     /// The RT thread's CPU, which the hub's threads avoid.
@@ -197,7 +200,7 @@ pub fn event_msg(e: &Event) -> EventMsg {
 /// plant's, under a lockstep emulator). v_o and i_p,ref are means over the
 /// window (five grid cycles once it is full), %I3 over its whole cycles at
 /// the PLL's frequency.
-pub fn state_msg(w: &Window, dt_s: f64) -> Option<StateMsg> {
+pub fn state_msg(w: &Window, dt_s: f64, line_current: bool) -> Option<StateMsg> {
     let recs = w.records();
     let last = recs.last()?;
     let n = recs.len() as f64;
@@ -216,7 +219,9 @@ pub fn state_msg(w: &Window, dt_s: f64) -> Option<StateMsg> {
             .collect(),
         vo_mean_v: mean(|r| r.v_o),
         ip_ref_mean_a: mean(|r| r.ip_ref),
-        i3_percent: vsc_telemetry::harmonics::line_current_harmonics(recs, f_grid, dt_s)
+        i3_percent: line_current
+            .then(|| vsc_telemetry::harmonics::line_current_harmonics(recs, f_grid, dt_s))
+            .flatten()
             .map(|h| h.i3_percent()),
         v1_v: last.v1,
         f_hz: last.omega / core::f64::consts::TAU,
@@ -423,7 +428,7 @@ async fn drain(
         }
         if Instant::now() >= next_state {
             next_state += cfg.state_period;
-            if let Some(m) = state_msg(&window, cfg.dt_s) {
+            if let Some(m) = state_msg(&window, cfg.dt_s, cfg.line_current) {
                 report.states += 1;
                 if let Some(r) = recorder {
                     r.send(Item::State(m.clone()));

@@ -351,7 +351,8 @@ pub fn hub_config(settings: &Settings) -> HubConfig {
             run_meta(settings),
         )
     });
-    let f_sample = f.rig.controller.f_sample_hz;
+    // The records' rate: the sampling rate (full) or the outer rate (split).
+    let f_sample = 1e9 / settings.loop_period_ns() as f64;
     HubConfig {
         rig_id: f.daemon.rig_id.clone(),
         zenoh,
@@ -360,7 +361,11 @@ pub fn hub_config(settings: &Settings) -> HubConfig {
         batch_samples: t.batch_samples,
         state_period: Duration::from_secs_f64(1.0 / t.state_hz),
         state_window: (5.0 * f_sample / f.rig.plant.grid.f_hz).round() as usize,
-        dt_s: 1.0 / f_sample,
+        dt_s: match f.rig.topology {
+            Topology::Full => 1.0 / f.rig.controller.f_sample_hz,
+            Topology::Split => 1.0 / f_sample,
+        },
+        line_current: f.rig.topology == Topology::Full,
         max_records: MAX_RECORDS,
         rt_cpu: f.rt.cpu,
         print_events: true,
