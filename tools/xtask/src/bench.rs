@@ -682,3 +682,134 @@ mod tests {
         assert_eq!(d.rt, "SCHED_FIFO 80, timer timing");
     }
 }
+
+/// One `vscd --emulate` run's figures (from its `--json` summary).
+#[derive(Clone, Copy, Debug)]
+struct EmulateRun {
+    dv_connect: f64,
+    dv_disconnect: f64,
+    /// %I3 (full topology only: in split the daemon does not see i_s).
+    i3: Option<f64>,
+    /// A fault was latched or the run did not end in running.
+    tripped: bool,
+}
+
+fn emulate_run(
+    vscd: &Path,
+    config: Option<&Path>,
+    lockstep: bool,
+    out: &Path,
+) -> Result<EmulateRun> {
+    let mut c = Command::new(vscd);
+    c.arg("--emulate");
+    if let Some(p) = config {
+        c.arg(p);
+    }
+    if lockstep {
+        c.arg("--lockstep");
+    }
+    c.arg("--json")
+        .arg(out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null());
+    let status = c.status().context("running vscd --emulate")?;
+    let text = fs::read_to_string(out)
+        .with_context(|| format!("{} not written ({status})", out.display()))?;
+    let v: serde_json::Value = serde_json::from_str(&text).context("the --json summary")?;
+    let dv = |k: &str| v[k]["deviation_v"].as_f64().unwrap_or(f64::NAN);
+    let latched = v["latched_at_stop"]
+        .as_array()
+        .is_some_and(|a| !a.is_empty());
+    let faults = v["faults"].as_array().is_some_and(|a| !a.is_empty());
+    Ok(EmulateRun {
+        dv_connect: dv("connect"),
+        dv_disconnect: dv("disconnect"),
+        i3: v["harmonics"]["pct_3"].as_f64(),
+        tripped: latched || faults || v["state_at_stop"].as_str() != Some("running"),
+    })
+}
+
+fn spread(mut x: Vec<f64>) -> String {
+    x.retain(|v| v.is_finite());
+    if x.is_empty() {
+        return "-".into();
+    }
+    x.sort_by(f64::total_cmp);
+    format!(
+        "{:.2} / {:.2} / {:.2}",
+        x[0],
+        x[x.len() / 2],
+        x[x.len() - 1]
+    )
+}
+
+/// `cargo xtask bench-emulate [--runs N] [--dev]`: N real-time runs of the
+/// default `vscd --emulate` (design example 2, the paper's sequence) in
+/// each topology (full; split at 2 kHz, the classic 1 Mbit/s budget),
+/// each against its own lockstep run: how many stay within 0.3 pp of the
+/// lockstep %I3 (full; split's daemon does not see i_s) and 1.5 V of its dV
+/// at connect and disconnect, and how many trip. `--dev` uses the dev
+/// profile (opt-level 2) instead of a release build.
+pub fn bench_emulate(root: &Path, args: &[String]) -> Result<()> {
+    let runs: usize = value(args, "--runs", 20)?;
+    let vscd = if args.iter().any(|a| a == "--dev") {
+        cargo_executable(
+            root,
+            &["build", "-p", "vscd", "--bin", "vscd"],
+            "bin",
+            "vscd",
+        )?
+    } else {
+        build_vscd(root)?
+    };
+    let dir = bench_dir(root)?;
+    let example2 = fs::read_to_string(root.join("config/example2.toml"))?;
+    let split_cfg = dir.join("split2.toml");
+    fs::write(
+        &split_cfg,
+        example2
+            .replace("[control]\n", "[control]\ntopology = \"split\"\n")
+            .replace("\nvoltage_divider = 5", "\nvoltage_divider = 10"),
+    )?;
+    println!("{}", machine());
+    println!(
+        "{runs} real-time runs of `vscd --emulate` per topology ({})",
+        loadavg()
+    );
+    println!(
+        "| topology | within 0.3 pp / 1.5 V of lockstep | tripped | dV connect min / median / max [V] | dV disconnect [V] | %I3 [%] | lockstep dV connect / disconnect [V], %I3 |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    let json = dir.join("emulate.json");
+    for (name, cfg) in [("full", None), ("split 2 kHz", Some(split_cfg.as_path()))] {
+        let r = emulate_run(&vscd, cfg, true, &json)?;
+        ensure!(!r.tripped, "the lockstep {name} run tripped");
+        let mut all = Vec::with_capacity(runs);
+        for _ in 0..runs {
+            all.push(emulate_run(&vscd, cfg, false, &json)?);
+        }
+        let ok = all
+            .iter()
+            .filter(|x| {
+                !x.tripped
+                    && (x.dv_connect - r.dv_connect).abs() <= 1.5
+                    && (x.dv_disconnect - r.dv_disconnect).abs() <= 1.5
+                    && match (x.i3, r.i3) {
+                        (Some(a), Some(b)) => (a - b).abs() <= 0.3,
+                        _ => true,
+                    }
+            })
+            .count();
+        let tripped = all.iter().filter(|x| x.tripped).count();
+        println!(
+            "| {name} | {ok} of {runs} | {tripped} | {} | {} | {} | {:.2} / {:.2}, {} |",
+            spread(all.iter().map(|x| x.dv_connect).collect()),
+            spread(all.iter().map(|x| x.dv_disconnect).collect()),
+            spread(all.iter().filter_map(|x| x.i3).collect()),
+            r.dv_connect,
+            r.dv_disconnect,
+            r.i3.map_or("-".into(), |v| format!("{v:.2}"))
+        );
+    }
+    Ok(())
+}

@@ -16,6 +16,9 @@
 //!   (see `bench.rs`);
 //! - `cargo xtask bench-vcan`: the sample -> duty round trip over vcan against
 //!   a raw socket echo (natively or in the microVM; see `bench.rs`).
+//! - `cargo xtask bench-emulate [--runs N] [--dev]`: N real-time
+//!   `vscd --emulate` runs per topology against their lockstep runs (see
+//!   `bench.rs`);
 //! - `cargo xtask fuzz-build [RUNS]`: build the cargo-fuzz targets of `fuzz/`
 //!   on the stable toolchain (coverage-instrumented, no sanitizer) and run
 //!   each for RUNS inputs (default 20000; 0 = build only); see `fuzz/README.md`.
@@ -307,9 +310,10 @@ fn main() -> Result<()> {
         Some("bench-vcan") => bench::bench_vcan(&workspace_root(), &args[1..]),
         Some("fuzz-build") => fuzz_build(&args[1..]),
         Some("no-std") => no_std(),
+        Some("bench-emulate") => bench::bench_emulate(&workspace_root(), &args[1..]),
         _ => {
             eprintln!(
-                "usage: cargo xtask <test|ci|vcan [TEST...]|vcan-realtime|vcan-sh SNIPPET|vcan-provision|bench|bench-rt|bench-vcan|fuzz-build [RUNS]|no-std>"
+                "usage: cargo xtask <test|ci|vcan [TEST...]|vcan-realtime|vcan-sh SNIPPET|vcan-provision|bench|bench-rt|bench-vcan|fuzz-build [RUNS]|no-std|bench-emulate [--runs N] [--dev]>"
             );
             std::process::exit(2)
         }
