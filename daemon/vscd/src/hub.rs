@@ -126,6 +126,10 @@ pub struct HubConfig {
     pub rt_cpu: Option<usize>,
     /// Print each event on stderr.
     pub print_events: bool,
+    /// Fault injection for the tests of the safe stop: the hub thread
+    /// panics once it has drained this many records. The daemon's
+    /// configuration never sets it (`None`).
+    pub panic_after_records: Option<u64>,
 }
 
 /// The consumer ends the hub drains.
@@ -252,6 +256,11 @@ impl Hub {
             .recv_timeout(Duration::from_secs(30))
             .map_err(|_| HubError::Runtime("the hub did not start within 30 s".into()))??;
         Ok((Hub { done, thread }, warning))
+    }
+
+    /// Whether the hub thread has ended (before [`Hub::finish`]: it panicked).
+    pub fn is_finished(&self) -> bool {
+        self.thread.is_finished()
     }
 
     /// Drains what is left, closes zenoh and finishes the MCAP file.
@@ -385,9 +394,14 @@ async fn drain(
     let mut batch: Vec<TickRecord> = Vec::with_capacity(n);
     let mut window = Window::new(cfg.state_window.max(2));
     let mut next_state = Instant::now() + cfg.state_period;
+    let mut drained: u64 = 0;
     loop {
         let finished = done.load(Relaxed);
         while let Some(r) = rings.records.try_pop() {
+            drained += 1;
+            if cfg.panic_after_records.is_some_and(|n| drained >= n) {
+                panic!("vscd-hub: injected panic after {drained} records (panic_after_records)");
+            }
             if kept.len() == cfg.max_records {
                 kept.pop_front();
             }
@@ -400,7 +414,7 @@ async fn drain(
         }
         while let Some(e) = rings.events.try_pop() {
             if cfg.print_events {
-                eprintln!("{}", crate::session::event_line(&e));
+                crate::session::say(format_args!("{}", crate::session::event_line(&e)));
             }
             let msg = event_msg(&e);
             if let Some(r) = recorder {

@@ -17,13 +17,19 @@
 //! Exit codes: 0 ok, 1 other, 2 configuration error, 3 bus error, 4 stopped
 //! (SIGINT/SIGTERM or end of run) while a fault was latched.
 //!
-//! Signals: SIGINT/SIGTERM stop the run (safe state first, then the
-//! summary); SIGUSR1 asks the supervisor to reset a latched fault.
+//! Signals: SIGINT, SIGTERM, SIGHUP and SIGQUIT stop the run (safe state
+//! first, then the summary); SIGUSR1 asks the supervisor to reset a latched
+//! fault.
+//!
+//! Nothing printed here may panic (a closed stderr or stdout must not cut
+//! the stop short): every print goes through [`session::say`] /
+//! [`session::say_out`], which count a failed write instead.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
+use vscd::session::{say, say_out};
 use vscd::{Error, config, emulate, rig, session};
 
 /// The vsc-hil controller daemon.
@@ -89,16 +95,16 @@ fn write_json(path: Option<&std::path::Path>, summary: Option<&vscd::summary::Su
     let Some(path) = path else { return };
     let text = summary.map_or_else(|| "null".to_string(), |s| s.to_json());
     if let Err(e) = std::fs::write(path, text + "\n") {
-        eprintln!("vscd: cannot write {}: {e}", path.display());
+        say(format_args!("vscd: cannot write {}: {e}", path.display()));
     }
 }
 
 fn fail(e: &Error) -> ExitCode {
-    eprintln!("vscd: error: {e}");
+    say(format_args!("vscd: error: {e}"));
     if let Error::Session(session::SessionError::Bus(b)) = e
         && let Some(h) = rig::hint(b)
     {
-        eprintln!("{h}");
+        say(format_args!("{h}"));
     }
     ExitCode::from(e.exit_code() as u8)
 }
@@ -116,7 +122,7 @@ fn stop_state(o: &vscd::r#loop::LoopOutcome) -> Option<String> {
 fn write_record(path: Option<&std::path::Path>, records: &[vscd::r#loop::Record]) {
     let Some(path) = path else { return };
     if let Err(e) = std::fs::write(path, vscd::record_csv::to_csv(records)) {
-        eprintln!("vscd: cannot write {}: {e}", path.display());
+        say(format_args!("vscd: cannot write {}: {e}", path.display()));
     }
 }
 
@@ -155,13 +161,13 @@ fn main() -> ExitCode {
     if let Some(path) = &cli.check_config {
         return match config::load(Some(path)) {
             Ok(s) => {
-                println!(
-                    "{}: ok ({}; {} Hz sampling, bus load {:.1} %)",
+                say_out(&format!(
+                    "{}: ok ({}; {} Hz sampling, bus load {:.1} %)\n",
                     path.display(),
                     s.file.name,
                     s.file.rig.controller.f_sample_hz,
                     s.bus_load.load * 100.0
-                );
+                ));
                 ExitCode::SUCCESS
             }
             Err(e) => fail(&Error::from(e)),
@@ -176,14 +182,18 @@ fn main() -> ExitCode {
             "timer" => vsc_config::daemon::Timing::Timer,
             "sample" => vsc_config::daemon::Timing::Sample,
             other => {
-                eprintln!("vscd: error: --timing {other:?}: accepted \"timer\" or \"sample\"");
+                say(format_args!(
+                    "vscd: error: --timing {other:?}: accepted \"timer\" or \"sample\""
+                ));
                 return ExitCode::from(2);
             }
         };
     }
     if let Some(p) = cli.priority {
         if p > 99 {
-            eprintln!("vscd: error: --priority {p}: accepted 0 ..= 99");
+            say(format_args!(
+                "vscd: error: --priority {p}: accepted 0 ..= 99"
+            ));
             return ExitCode::from(2);
         }
         settings.file.rt.priority = (p > 0).then_some(p);
@@ -198,7 +208,9 @@ fn main() -> ExitCode {
     let signals = match session::Signals::install() {
         Ok(s) => s,
         Err(e) => {
-            eprintln!("vscd: error: cannot install the signal handlers: {e}");
+            say(format_args!(
+                "vscd: error: cannot install the signal handlers: {e}"
+            ));
             return ExitCode::from(1);
         }
     };
@@ -214,7 +226,10 @@ fn main() -> ExitCode {
             let mut s = r.run.summary.as_ref().map(|s| s.to_string()).unwrap_or_default();
             s.push_str(&hub_lines(&r.run));
             if r.run.interrupted {
-                s.push_str("  stopped early by SIGINT/SIGTERM\n");
+                s.push_str(&format!(
+                    "  stopped early by {}\n",
+                    r.run.signal.unwrap_or("a signal")
+                ));
             }
             let end = stop_state(&r.run.outcome);
             let text = format!(
@@ -249,18 +264,27 @@ fn main() -> ExitCode {
                 .unwrap_or_default();
             s.push_str(&hub_lines(&r));
             if r.interrupted {
-                s.push_str("  stopped by SIGINT/SIGTERM\n");
+                s.push_str(&format!(
+                    "  stopped by {}\n",
+                    r.signal.unwrap_or("a signal")
+                ));
             }
             let end = stop_state(&r.outcome);
             (s, end)
         })
     };
     match summary {
-        Ok((s, end)) => {
-            print!("{s}");
+        Ok((mut s, end)) => {
+            let lost = session::print_failures();
+            if lost > 0 {
+                s.push_str(&format!(
+                    "  {lost} line(s) not printed: stderr or stdout closed\n"
+                ));
+            }
+            say_out(&s);
             match end {
                 Some(line) => {
-                    eprintln!("{line}");
+                    say(format_args!("{line}"));
                     ExitCode::from(vscd::EXIT_LATCHED_FAULT)
                 }
                 None => ExitCode::SUCCESS,

@@ -174,10 +174,10 @@ impl Notifier {
         let target = match Self::open(&value) {
             Ok(t) => t,
             Err(e) => {
-                eprintln!(
+                crate::session::say(format_args!(
                     "vscd: {NOTIFY_SOCKET}={}: {e}; no systemd notifications",
                     value.to_string_lossy()
-                );
+                ));
                 return Self::disabled();
             }
         };
@@ -240,7 +240,9 @@ impl Notifier {
         if let Err(e) = self.send(msg)
             && !self.warned.replace(true)
         {
-            eprintln!("vscd: sd_notify failed ({e}); further failures not reported");
+            crate::session::say(format_args!(
+                "vscd: sd_notify failed ({e}); further failures not reported"
+            ));
         }
     }
 

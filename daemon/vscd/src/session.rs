@@ -6,12 +6,20 @@
 //!   into the summary store (a rolling window of [`MAX_RECORDS`]), zenoh
 //!   telemetry and the MCAP recorder, and answers the `params` queryable;
 //! - the calling thread: reports the RT set-up once, prints the live status
-//!   line from the loop's atomics, turns SIGINT/SIGTERM (the `term` flag)
-//!   or the run length into the stop flag, joins, and builds the summary.
+//!   line from the loop's atomics, turns SIGINT/SIGTERM/SIGHUP/SIGQUIT (the
+//!   `term` flag), the run length or the hub thread's death into the stop
+//!   flag, joins, and builds the summary.
 //!
 //! Nothing here runs on the RT thread after the loop has started.
+//!
+//! Every way out goes through the RT loop's safe stop (PWM-off hold, then
+//! the `shutdown` status): so nothing the daemon prints may panic. Its
+//! prints go through [`say`] and [`say_out`], which count a failed write
+//! (stderr or stdout closed: a dead ssh session, a journal restart) in
+//! [`print_failures`] instead of panicking as `eprintln!` does.
 
-use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
+use std::io::Write;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering::Relaxed};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -38,6 +46,36 @@ const EVENT_CAPACITY: usize = 1024;
 const COMMAND_CAPACITY: usize = 64;
 /// Largest accepted alive-counter jump of the Samples stream.
 const SAMPLES_MAX_DELTA: u8 = 3;
+
+/// Prints that failed (their stream closed), see [`say`].
+static PRINT_FAILURES: AtomicU64 = AtomicU64::new(0);
+
+/// Writes one line to stderr. A failed write (the reader gone) is counted
+/// in [`print_failures`], never a panic: a print must not cut the safe stop
+/// short.
+pub fn say(line: std::fmt::Arguments<'_>) {
+    let mut err = std::io::stderr().lock();
+    if writeln!(err, "{line}").and_then(|()| err.flush()).is_err() {
+        PRINT_FAILURES.fetch_add(1, Relaxed);
+    }
+}
+
+/// Writes `text` to stdout and flushes it, counting a failure as [`say`] does.
+pub fn say_out(text: &str) {
+    let mut out = std::io::stdout().lock();
+    if out
+        .write_all(text.as_bytes())
+        .and_then(|()| out.flush())
+        .is_err()
+    {
+        PRINT_FAILURES.fetch_add(1, Relaxed);
+    }
+}
+
+/// Prints of [`say`] and [`say_out`] that failed so far in this process.
+pub fn print_failures() -> u64 {
+    PRINT_FAILURES.load(Relaxed)
+}
 
 /// Why a run could not start or finish.
 #[derive(Debug, thiserror::Error)]
@@ -81,8 +119,10 @@ pub struct RunReport {
     pub events: Vec<Event>,
     /// What the RT set-up achieved.
     pub rt: RtReport,
-    /// Stopped by SIGINT/SIGTERM.
+    /// Stopped by a signal (one of [`STOP_SIGNALS`]).
     pub interrupted: bool,
+    /// Its name ("SIGTERM"), when known.
+    pub signal: Option<&'static str>,
     /// The report (after [`RunReport::finish`]).
     pub summary: Option<Summary>,
     /// Telemetry counters (None: off or failed to start).
@@ -162,12 +202,25 @@ pub fn loop_config(settings: &Settings, timeout_ns: Option<u64>) -> LoopConfig {
     }
 }
 
-/// The process's signal flags: SIGINT/SIGTERM stop the run, SIGUSR1 asks
-/// for a fault reset.
+/// The signals that stop a run through the safe stop: every terminating
+/// signal a daemon is sent in practice (SIGHUP when its terminal or ssh
+/// session goes, SIGQUIT from a keyboard or a supervisor). SIGKILL cannot
+/// be caught; the stage's PWM watchdog covers it.
+pub const STOP_SIGNALS: [i32; 4] = [
+    signal_hook::consts::SIGINT,
+    signal_hook::consts::SIGTERM,
+    signal_hook::consts::SIGHUP,
+    signal_hook::consts::SIGQUIT,
+];
+
+/// The process's signal flags: [`STOP_SIGNALS`] stop the run, SIGUSR1
+/// asks for a fault reset.
 #[derive(Clone, Debug, Default)]
 pub struct Signals {
-    /// Stop (SIGINT, SIGTERM).
+    /// Stop (any of [`STOP_SIGNALS`]).
     pub term: Arc<AtomicBool>,
+    /// The number of the stop signal received last (0: none).
+    pub which: Arc<AtomicUsize>,
     /// Reset a latched fault (SIGUSR1); cleared when passed on.
     pub reset: Arc<AtomicBool>,
 }
@@ -176,17 +229,35 @@ impl Signals {
     /// Registers the handlers (they only set the flags).
     pub fn install() -> std::io::Result<Signals> {
         let s = Signals::default();
-        for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        for sig in STOP_SIGNALS {
+            signal_hook::flag::register_usize(sig, Arc::clone(&s.which), sig as usize)?;
             signal_hook::flag::register(sig, Arc::clone(&s.term))?;
         }
         signal_hook::flag::register(signal_hook::consts::SIGUSR1, Arc::clone(&s.reset))?;
         Ok(s)
     }
+
+    /// The name of the stop signal received ("SIGTERM"), if one was.
+    pub fn received(&self) -> Option<&'static str> {
+        signal_name(self.which.load(Relaxed) as i32)
+    }
+}
+
+/// The name of a stop signal.
+pub fn signal_name(sig: i32) -> Option<&'static str> {
+    match sig {
+        signal_hook::consts::SIGINT => Some("SIGINT"),
+        signal_hook::consts::SIGTERM => Some("SIGTERM"),
+        signal_hook::consts::SIGHUP => Some("SIGHUP"),
+        signal_hook::consts::SIGQUIT => Some("SIGQUIT"),
+        _ => None,
+    }
 }
 
 /// Runs the daemon on `bus` until `stop` (set by the caller's side, e.g. the
-/// emulator's sequencer), `term` (signals) or the run length. `t_of_seq`
-/// turns the sample sequence number into the status line's time.
+/// emulator's sequencer), `term` (signals), the run length or the hub
+/// thread's end. `t_of_seq` turns the sample sequence number into the
+/// status line's time.
 pub fn run<B: Bus + 'static>(
     settings: &Settings,
     bus: B,
@@ -195,8 +266,33 @@ pub fn run<B: Bus + 'static>(
     opts: &SessionOptions,
     t_of_seq: impl Fn(u64) -> f64,
 ) -> Result<RunReport, SessionError> {
+    run_with_hub(
+        settings,
+        hub_config(settings),
+        bus,
+        stop,
+        signals,
+        opts,
+        t_of_seq,
+    )
+}
+
+/// [`run`] with the hub's plan given (tests: [`HubConfig::panic_after_records`]).
+///
+/// A hub thread that ends before the stop (it panicked) stops the run: the
+/// RT loop holds PWM off and sends its `shutdown` status as on any stop,
+/// then the run ends in [`SessionError::Thread`].
+pub fn run_with_hub<B: Bus + 'static>(
+    settings: &Settings,
+    hub_cfg: HubConfig,
+    bus: B,
+    stop: Arc<AtomicBool>,
+    signals: Signals,
+    opts: &SessionOptions,
+    t_of_seq: impl Fn(u64) -> f64,
+) -> Result<RunReport, SessionError> {
     let f = &settings.file;
-    let term = signals.term;
+    let term = Arc::clone(&signals.term);
     let ctl = Controller::new(&f.rig.controller)?;
     let cfg = loop_config(settings, opts.timeout_ns);
     let (queues, taps) = Queues::new(RING_CAPACITY, EVENT_CAPACITY, COMMAND_CAPACITY);
@@ -214,7 +310,7 @@ pub fn run<B: Bus + 'static>(
         Arc::clone(&commands),
     ));
     let (hub, warning) = Hub::start(
-        hub_config(settings),
+        hub_cfg,
         HubRings {
             records,
             events,
@@ -223,7 +319,7 @@ pub fn run<B: Bus + 'static>(
         params,
     )?;
     if let Some(w) = warning {
-        eprintln!("{w}");
+        say(format_args!("{w}"));
     }
 
     let (tx, rx) = std::sync::mpsc::channel::<RtReport>();
@@ -242,7 +338,7 @@ pub fn run<B: Bus + 'static>(
     let rt = rx
         .recv()
         .map_err(|_| SessionError::Thread("the RT thread died during set-up".into()))?;
-    eprintln!("{}", rt.message());
+    say(format_args!("{}", rt.message()));
 
     let started = Instant::now();
     let status_every = if opts.status && f.daemon.status_hz > 0.0 {
@@ -252,6 +348,7 @@ pub fn run<B: Bus + 'static>(
     };
     let mut next_status = started + status_every.unwrap_or_default();
     let mut interrupted = false;
+    let mut hub_died = false;
     // systemd (crate::notify): READY once the RT loop runs, WATCHDOG while
     // its heartbeat advances, STOPPING with the stop flag.
     let mut systemd = crate::notify::ServiceLink::from_env();
@@ -261,14 +358,21 @@ pub fn run<B: Bus + 'static>(
             interrupted = true;
             stop.store(true, Relaxed);
         }
+        if !hub_died && hub.is_finished() {
+            // It only ends on its own by a panic: stop safely, then report.
+            hub_died = true;
+            stop.store(true, Relaxed);
+        }
         if signals.reset.swap(false, Relaxed) {
-            eprintln!("vscd: reset-fault requested (SIGUSR1)");
+            say(format_args!("vscd: reset-fault requested (SIGUSR1)"));
             let pushed = commands
                 .lock()
                 .map(|mut q| q.try_push(Command::ResetFault).is_ok())
                 .unwrap_or(false);
             if !pushed {
-                eprintln!("vscd: command queue full; reset-fault not passed on");
+                say(format_args!(
+                    "vscd: command queue full; reset-fault not passed on"
+                ));
             }
         }
         if let Some(d) = opts.duration_s
@@ -280,7 +384,10 @@ pub fn run<B: Bus + 'static>(
             && Instant::now() >= next_status
         {
             next_status += every;
-            eprintln!("{}", status_line(&f.daemon.rig_id, &live, &t_of_seq));
+            say(format_args!(
+                "{}",
+                status_line(&f.daemon.rig_id, &live, &t_of_seq)
+            ));
         }
         // The RT heartbeat (every loop iteration), not the ticks: a silent
         // stage leaves the daemon alive in Fault, a stuck RT thread does not.
@@ -293,7 +400,17 @@ pub fn run<B: Bus + 'static>(
     let outcome = rt_thread
         .join()
         .map_err(|_| SessionError::Thread("the RT thread panicked".into()))?;
-    let hub = hub.finish()?;
+    let hub = match hub.finish() {
+        Ok(h) => h,
+        Err(e) if hub_died => {
+            return Err(SessionError::Thread(format!(
+                "{e}; the RT loop stopped safely ({} PWM-off frames held, state {} at the stop)",
+                outcome.hold_frames,
+                outcome.state_at_stop.label()
+            )));
+        }
+        Err(e) => return Err(e.into()),
+    };
     if let Some(crate::r#loop::LoopError::Bus(e)) = outcome.error {
         // The peer leaving at the end of an emulated run is normal.
         if !(e == BusError::Closed && stop.load(Relaxed)) {
@@ -306,6 +423,7 @@ pub fn run<B: Bus + 'static>(
         events: hub.events,
         rt,
         interrupted,
+        signal: signals.received(),
         summary: None,
         telemetry: hub.telemetry,
         telemetry_error: hub.telemetry_error,
@@ -364,6 +482,7 @@ pub fn hub_config(settings: &Settings) -> HubConfig {
         max_records: MAX_RECORDS,
         rt_cpu: f.rt.cpu,
         print_events: true,
+        panic_after_records: None,
     }
 }
 

@@ -137,6 +137,9 @@ pub struct Summary {
     pub state_at_stop: &'static str,
     /// Faults latched when the stop came (DBC names).
     pub latched_at_stop: Vec<&'static str>,
+    /// PWM-off Duty frames of the safe-state holds (after a trip and at the
+    /// stop), outside the ticks' own answers.
+    pub hold_frames: u64,
     /// The supervisor's transitions, in order.
     pub transitions: Vec<TransitionFigures>,
     /// How the RT thread was scheduled (one line).
@@ -291,6 +294,7 @@ pub fn summarize(records: &[Record], out: &LoopOutcome, f: &RunFacts<'_>) -> Sum
         faults: out.faults_seen.names().collect(),
         state_at_stop: out.state_at_stop.label(),
         latched_at_stop: out.latched_at_stop.names().collect(),
+        hold_frames: out.hold_frames,
         transitions: f
             .events
             .iter()
@@ -404,14 +408,15 @@ impl fmt::Display for Summary {
             .collect();
         writeln!(
             f,
-            "  supervisor: {}; at stop {}, latched {}",
+            "  supervisor: {}; at stop {}, latched {}; {} PWM-off hold frames",
             path.join(" -> "),
             self.state_at_stop,
             if self.latched_at_stop.is_empty() {
                 "none".to_string()
             } else {
                 self.latched_at_stop.join(", ")
-            }
+            },
+            self.hold_frames
         )
     }
 }
@@ -517,7 +522,7 @@ impl Summary {
             })
             .collect();
         format!(
-            "{{\"name\":{},\"recorded_s\":{},\"recorded_ticks\":{},\"ticks\":{},\"connect\":{},\"disconnect\":{},\"window_s\":{window},\"harmonics\":{harmonics},\"vo_mean_v\":{},\"base\":{},\"slow\":{},\"stale_samples\":{},\"e2e_errors\":{},\"e2e_wrong_crc\":{},\"samples_lost\":{},\"bus_errors\":{},\"error_frames\":{},\"records_dropped\":{},\"faults\":[{}],\"state_at_stop\":{},\"latched_at_stop\":[{}],\"transitions\":[{}],\"rt\":{}}}",
+            "{{\"name\":{},\"recorded_s\":{},\"recorded_ticks\":{},\"ticks\":{},\"connect\":{},\"disconnect\":{},\"window_s\":{window},\"harmonics\":{harmonics},\"vo_mean_v\":{},\"base\":{},\"slow\":{},\"stale_samples\":{},\"e2e_errors\":{},\"e2e_wrong_crc\":{},\"samples_lost\":{},\"bus_errors\":{},\"error_frames\":{},\"records_dropped\":{},\"faults\":[{}],\"state_at_stop\":{},\"latched_at_stop\":[{}],\"hold_frames\":{},\"transitions\":[{}],\"rt\":{}}}",
             jstr(&self.name),
             jnum(self.recorded_s),
             self.recorded_ticks,
@@ -537,6 +542,7 @@ impl Summary {
             faults.join(","),
             jstr(self.state_at_stop),
             latched.join(","),
+            self.hold_frames,
             transitions.join(","),
             jstr(&self.rt)
         )

@@ -283,10 +283,7 @@ async fn telemetry_params_and_the_mcap_file_of_a_run() {
     let stdout = String::from_utf8_lossy(&out.stdout).to_string();
     let stderr = std::fs::read_to_string(&err).unwrap_or_default();
     assert_eq!(out.status.code(), Some(0), "{stdout}\n{stderr}");
-    assert!(
-        stdout.contains("stopped early by SIGINT/SIGTERM"),
-        "{stdout}"
-    );
+    assert!(stdout.contains("stopped early by SIGTERM"), "{stdout}");
 
     // >= 99.9 % of the batches over >= 10 s.
     let (n, lost) = (got.spans.len() as u64, got.lost());
