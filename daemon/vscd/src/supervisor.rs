@@ -36,12 +36,14 @@
 //! - a frozen measurement in Ramp and Run (sensor fault): v_s bit-identical
 //!   for `stuck_s` away from 0 (a live grid never is; at 0 it is a lost
 //!   grid, for the PLL and the grid window); i_s identical for
-//!   `stuck_current_s` while |i_s,ref| exceeded [`MOVING_CURRENT_A`] in that
-//!   time (a 50 Hz current of 1 A peak stays within one 2 mA step for
-//!   about 8 ticks at its crest; a blind current loop winds up within
-//!   milliseconds, so this window is short); v_o
-//!   identical while |i_p,ref| did (power through the bus makes a ripple at
-//!   twice the grid frequency). At no load i_s and v_o may legitimately sit
+//!   `stuck_current_s` while |i_s,ref| exceeded [`MOVING_CURRENT_A`] on
+//!   every tick of that time (a 50 Hz current of 1 A peak stays within one
+//!   2 mA step for about 8 ticks at its crest; a blind current loop winds
+//!   up within milliseconds, so this window is short); v_o identical while
+//!   |i_p,ref| did (power through the bus makes a ripple at twice the grid
+//!   frequency). Both windows start at the first tick of the demand and a
+//!   tick without one resets them: a valid command never trips them on
+//!   the tick it is applied. At no load i_s and v_o may legitimately sit
 //!   still for a long time, so they are only judged while current flows;
 //! - more than `e2e_max_errors` E2E errors in a window of
 //!   `e2e_window_periods` ticks, checked on every tick and on every rejected
@@ -59,27 +61,41 @@ use vsc_proto::{DaemonState, Faults};
 pub const MOVING_CURRENT_A: f64 = 1.0;
 
 /// Detects a measurement frozen for a window while it must move.
+///
+/// The window counts only ticks of an uninterrupted demand: its first tick
+/// is the reference the following ones are compared with, a tick without
+/// demand resets it. A signal that sat still while nothing was demanded (at
+/// no load i_s and v_o may, for minutes) therefore gets the whole window to
+/// move once a demand arrives: a valid command never trips it on the tick
+/// it is applied.
 #[derive(Clone, Copy, Debug, Default)]
 struct Frozen {
+    /// The value at the previous demanded tick.
     last: f64,
+    /// Consecutive demanded ticks identical to `last` after the first one.
     same: u64,
-    moving: bool,
+    /// The previous tick had a demand (`last` is its value).
+    demanded: bool,
 }
 
 impl Frozen {
     /// `must_move` says whether a live signal changes at this tick's
-    /// conditions; returns whether it has been frozen for `window` ticks
-    /// during which it had to move at least once.
+    /// conditions; returns whether it has stayed identical for `window`
+    /// ticks since the first tick of the present demand.
     fn step(&mut self, x: f64, must_move: bool, window: u64) -> bool {
-        if x.to_bits() == self.last.to_bits() {
+        if !must_move {
+            self.demanded = false;
+            self.same = 0;
+            return false;
+        }
+        if self.demanded && x.to_bits() == self.last.to_bits() {
             self.same += 1;
-            self.moving |= must_move;
         } else {
             self.last = x;
             self.same = 0;
-            self.moving = must_move;
         }
-        window > 0 && self.same >= window && self.moving
+        self.demanded = true;
+        window > 0 && self.same >= window
     }
 }
 
@@ -929,6 +945,100 @@ mod tests {
         };
         let n = until(&mut s, &o, DaemonState::Fault, 10_000);
         assert_eq!(n, 41);
+        assert_eq!(s.latched(), Faults::SENSOR_FAULT);
+    }
+
+    /// Ticks of the i_s window of [`limits`] (`stuck_current_s` / dt).
+    const I_WINDOW: u64 = 40;
+
+    #[test]
+    fn a_demand_gets_the_whole_window_whatever_came_before() {
+        // Issue 13: i_s sat still at no load, then a remote q_ref_var made
+        // |i_s,ref| > 1 A; the window was already full on that tick. Each
+        // history ends with i_s at 0.0 A, the value it keeps after it.
+        let still = |is_ref: f64| Observation {
+            i_s: 0.0,
+            is_ref,
+            ..healthy(400.0)
+        };
+        let histories: [(&str, Vec<f64>); 5] = [
+            ("nothing", vec![]),
+            ("one still tick", vec![0.2]),
+            ("a still window", vec![0.2; I_WINDOW as usize]),
+            ("100 000 still ticks", vec![0.0; 100_000]),
+            (
+                // Demands one tick short of the window, each ended by a
+                // tick without: every one resets the count.
+                "short demands",
+                (0..50)
+                    .flat_map(|_| std::iter::repeat_n(3.0, I_WINDOW as usize - 1).chain([0.5]))
+                    .collect(),
+            ),
+        ];
+        for (name, history) in histories {
+            let mut s = running();
+            for &r in &history {
+                assert_eq!(s.on_tick(&still(r)).state, DaemonState::Running, "{name}");
+            }
+            // A demand of 3 A: i_s stays at 0.0 for the whole window, no trip.
+            for k in 1..=I_WINDOW {
+                let v = s.on_tick(&still(3.0));
+                assert_eq!(
+                    v.state,
+                    DaemonState::Running,
+                    "{name}: tick {k} of the demand"
+                );
+            }
+            // Still frozen one tick later: now it is a sensor fault.
+            assert_eq!(s.on_tick(&still(3.0)).state, DaemonState::Fault, "{name}");
+            assert_eq!(s.latched(), Faults::SENSOR_FAULT, "{name}");
+        }
+        // v_o likewise, with its window of stuck_s = 400 ticks and i_p,ref.
+        let mut s = running();
+        let o = |ip_ref: f64| Observation {
+            v_o: 399.5,
+            ip_ref,
+            ..healthy(400.0)
+        };
+        for _ in 0..100_000 {
+            assert_eq!(s.on_tick(&o(0.0)).state, DaemonState::Running);
+        }
+        for k in 1..=400 {
+            assert_eq!(s.on_tick(&o(2.4)).state, DaemonState::Running, "tick {k}");
+        }
+        assert_eq!(s.on_tick(&o(2.4)).state, DaemonState::Fault);
+    }
+
+    #[test]
+    fn a_frozen_current_under_a_demand_trips_within_the_window_and_a_tick() {
+        // A 50 Hz reference of 6 A peak from its crest; i_s frozen at its
+        // value of the tick before the demand (after 100 000 still ticks).
+        let mut s = running();
+        let frozen = |is_ref: f64| Observation {
+            i_s: 0.25,
+            is_ref,
+            ..healthy(400.0)
+        };
+        for _ in 0..100_000 {
+            s.on_tick(&frozen(0.1));
+        }
+        let mut tripped_at = None;
+        for k in 1..=1000u64 {
+            let phase = core::f64::consts::TAU * 50.0 * DT * (k - 1) as f64;
+            if s.on_tick(&frozen(6.0 * phase.cos())).state == DaemonState::Fault {
+                tripped_at = Some(k);
+                break;
+            }
+        }
+        let k = tripped_at.expect("a frozen i_s under a demand trips");
+        // The demand's first tick is k = 1: the trip comes on tick 41,
+        // 2.05 ms after it, within stuck_current_s (2 ms) + one tick.
+        assert_eq!(k, I_WINDOW + 1);
+        assert!(
+            k as f64 * DT <= 0.002 + DT + 1e-12,
+            "{} ms",
+            k as f64 * DT * 1e3
+        );
         assert_eq!(s.latched(), Faults::SENSOR_FAULT);
     }
 

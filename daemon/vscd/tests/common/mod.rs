@@ -143,6 +143,9 @@ pub struct Lockstep {
     pub daemon_impair: Option<Arc<ImpairControl>>,
     /// Reset commands, pushed once the daemon has seen this many samples.
     pub resets_at: Vec<u64>,
+    /// Commands (e.g. a remote `Command::Apply`), each pushed once the
+    /// daemon has seen this many samples: (sample, command).
+    pub commands_at: Vec<(u64, Command)>,
     /// Impairments switched at given stage sample numbers: (sample, action).
     pub impair_at: Vec<(u64, ImpairAction)>,
 }
@@ -194,6 +197,7 @@ impl Lockstep {
             stage_impair: None,
             daemon_impair: None,
             resets_at: Vec::new(),
+            commands_at: Vec::new(),
             impair_at: Vec::new(),
         }
     }
@@ -280,8 +284,13 @@ impl Lockstep {
         let rt = std::thread::spawn(move || {
             RtLoop::new(daemon_bus, ctl, cfg, queues, live_rt, Clock::new()).run(&stop_rt)
         });
-        let mut resets = self.resets_at;
-        resets.sort_unstable();
+        let mut resets: Vec<(u64, Command)> = self
+            .resets_at
+            .iter()
+            .map(|&s| (s, Command::ResetFault))
+            .chain(self.commands_at)
+            .collect();
+        resets.sort_by_key(|r| r.0);
         let mut actions = self.impair_at;
         actions.sort_by_key(|a| a.0);
         let (mut ri, mut ai) = (0, 0);
@@ -290,8 +299,8 @@ impl Lockstep {
         let mut events = Vec::new();
         while !rt.is_finished() {
             let seen = live.seq.load(Relaxed);
-            while ri < resets.len() && seen >= resets[ri] {
-                cmd.try_push(Command::ResetFault).expect("room");
+            while ri < resets.len() && seen >= resets[ri].0 {
+                cmd.try_push(resets[ri].1).expect("room");
                 ri += 1;
             }
             let stage_sent = sent.load(Relaxed);
