@@ -15,7 +15,7 @@
 //! - `--mcap DIR` records the run as MCAP files in DIR (`[record]`).
 //!
 //! Exit codes: 0 ok, 1 other, 2 configuration error, 3 bus error, 4 stopped
-//! (SIGINT/SIGTERM or end of run) while a fault was latched.
+//! (a stop signal or end of run) while a fault was latched.
 //!
 //! Signals: SIGINT, SIGTERM, SIGHUP and SIGQUIT stop the run (safe state
 //! first, then the summary); SIGUSR1 asks the supervisor to reset a latched

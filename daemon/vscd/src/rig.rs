@@ -1,5 +1,6 @@
 //! `vscd --interface IF`: the daemon on a real (or virtual) CAN interface
-//! through vsc-bus's `SocketCanBus`, until SIGINT/SIGTERM or the run length.
+//! through vsc-bus's `SocketCanBus`, until a stop signal (SIGINT, SIGTERM,
+//! SIGHUP, SIGQUIT) or the run length.
 //!
 //! Opening the socket is where the environment's problems show (no such
 //! interface, interface down, a kernel without CAN, permission denied):
@@ -33,7 +34,7 @@ pub fn hint(e: &BusError) -> Option<&'static str> {
     }
 }
 
-/// Runs the daemon on `interface` until SIGINT/SIGTERM (`signals.term`) or
+/// Runs the daemon on `interface` until a stop signal (`signals.term`) or
 /// the configured duration.
 pub fn run(
     settings: &Settings,
