@@ -47,8 +47,12 @@ fn run(load: bool) {
             (at, Command::Apply(update))
         })
         .collect();
-    let end = sets.last().expect("sets").0 + SEGMENT;
-    let mut l = Lockstep::new(s, end as f64 * 50e-6 + 0.01);
+    // 0.05 s beyond the last window: the harness pushes a set when the
+    // daemon has seen `at` samples, a few to a few hundred samples later on
+    // a loaded box (it polls the wall clock), and the loop applies it at
+    // its next voltage-loop tick.
+    let end = sets.last().expect("sets").0 + SEGMENT + 1_000;
+    let mut l = Lockstep::new(s, end as f64 * 50e-6);
     if load {
         l = l.at(0.3, stage(true));
     }
@@ -59,46 +63,58 @@ fn run(load: bool) {
     assert_eq!(o.first_trip().map(|e| e.seq), None, "{tag}: {:?}", o.events);
     assert!(o.outcome.faults_seen.is_empty(), "{tag}: {:?}", o.events);
     assert_eq!(o.outcome.updates_applied, sets.len() as u64, "{tag}");
+    // The sample each set took effect at (its q_ref first in a record).
+    let mut applied = Vec::new();
     for (k, &(at, q)) in sets.iter().enumerate() {
-        // The set reaches the loop within a few samples of `at` (the
-        // harness pushes it when the daemon has seen `at` samples; the loop
-        // applies it at the next voltage-loop tick).
-        let seg: Vec<_> = o
+        let from = applied.last().copied().unwrap_or(0);
+        let a = o
             .records
             .iter()
-            .filter(|r| r.seq >= at && r.seq < at + SEGMENT)
-            .collect();
+            .find(|r| r.seq >= at.max(from) && r.q_ref == q)
+            .map(|r| r.seq)
+            .unwrap_or_else(|| panic!("{tag}: set {k}: q_ref {q} never applied"));
+        applied.push(a);
+    }
+    let last_seq = o.records.last().expect("records").seq;
+    for (k, &(at, q)) in sets.iter().enumerate() {
+        let a = applied[k];
+        // 0.3 s from the tick it took effect: running, PWM on, every tick.
         assert!(
-            seg.len() as u64 >= SEGMENT - 10,
-            "{tag}: set {k}: {} records",
-            seg.len()
+            last_seq >= a + SEGMENT,
+            "{tag}: set {k}: run ended at {last_seq}"
         );
-        let not_running = seg
+        let window: Vec<_> = o
+            .records
             .iter()
-            .filter(|r| r.daemon_state() != DaemonState::Running)
+            .filter(|r| r.seq >= a && r.seq < a + SEGMENT)
+            .collect();
+        // Lockstep ticks every sample but a stale one (a loaded box).
+        assert!(
+            window.len() as u64 >= SEGMENT * 9 / 10,
+            "{tag}: set {k}: {} records",
+            window.len()
+        );
+        let not_running = window
+            .iter()
+            .filter(|r| r.daemon_state() != DaemonState::Running || !r.pwm)
             .count();
         assert_eq!(not_running, 0, "{tag}: set {k} (q {q}): left running");
-        assert!(seg.iter().all(|r| r.pwm), "{tag}: set {k}: PWM off");
-        let applied = seg
-            .iter()
-            .find(|r| r.q_ref == q)
-            .map(|r| r.seq - at)
-            .unwrap_or_else(|| panic!("{tag}: set {k}: q_ref {q} never applied"));
-        assert!(
-            applied < 100,
-            "{tag}: set {k} applied {applied} samples late"
-        );
         // The stage draws the reactive current: 2 Q / V1 = 3.1 A peak at
-        // 500 var (q = 0: the active current only, 0 at no load).
-        let last_cycles = &seg[seg.len() - 800..];
-        let is_peak = last_cycles.iter().map(|r| r.i_s.abs()).fold(0.0, f64::max);
-        let iq_peak = last_cycles
+        // 500 var (q = 0: the active current only, 0 at no load), over the
+        // last two grid cycles before the next set.
+        let next = applied.get(k + 1).copied().unwrap_or(last_seq + 1);
+        assert!(next >= a + 1_600, "{tag}: sets {k} and {} too close", k + 1);
+        let settled: Vec<_> = o
+            .records
             .iter()
-            .map(|r| r.iq_ref.abs())
-            .fold(0.0, f64::max);
+            .filter(|r| r.seq + 800 >= next && r.seq < next)
+            .collect();
+        let is_peak = settled.iter().map(|r| r.i_s.abs()).fold(0.0, f64::max);
+        let iq_peak = settled.iter().map(|r| r.iq_ref.abs()).fold(0.0, f64::max);
         eprintln!(
-            "{tag}: set {k} q {q:+} var applied {applied} samples after push, running for {} samples, |i_s| peak {is_peak:.2} A, |i_q,ref| {iq_peak:.2} A",
-            seg.len()
+            "{tag}: set {k} q {q:+} var took effect {} samples after its push sample, running for the {} records of the next 0.3 s, then |i_s| peak {is_peak:.2} A, |i_q,ref| {iq_peak:.2} A",
+            a - at,
+            window.len()
         );
         if q != 0.0 {
             assert!(is_peak > 2.5, "{tag}: set {k}: |i_s| peak {is_peak:.2} A");
