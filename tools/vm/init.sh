@@ -4,13 +4,16 @@
 #   1. insmod the CAN and 9p modules listed in /modules/order (dependency order),
 #   2. mount the host root read-only (9p tag "host"), fresh tmpfs over /tmp,
 #      /run and /var/tmp, the workspace read-only again at its own path (9p tag
-#      "ws": it may live under /tmp) and the per-run output directory writable
-#      (9p tag "out") over its own path inside the workspace,
+#      "ws": it may live under /tmp), cargo's target directory read-only at its
+#      own path when it is outside the workspace under /tmp (9p tag "tgt",
+#      vsc_tgt=), and the per-run output directory writable (9p tag "out") over
+#      its own path inside the target directory,
 #   3. chroot into the host root and run "$run/guest-run.sh $run",
 #   4. power off. Every failure prints "VSC-VM: FATAL ..." and powers off, so the
 #      host harness sees the reason on the console instead of a hang.
 # The run directory and the workspace come from vsc_run= and vsc_ws= on the
-# kernel command line.
+# kernel command line. The modules include sja1000 + kvaser_pci, which bind
+# the two emulated Kvaser PCIcan boards (can0, can1); guest-run.sh sets them up.
 
 /bin/busybox mkdir -p /bin /dev /proc /sys /host
 /bin/busybox --install -s /bin
@@ -38,10 +41,12 @@ done </modules/order
 
 run=""
 ws=""
+tgt=""
 for arg in $(cat /proc/cmdline); do
 	case "$arg" in
 	vsc_run=*) run="${arg#vsc_run=}" ;;
 	vsc_ws=*) ws="${arg#vsc_ws=}" ;;
+	vsc_tgt=*) tgt="${arg#vsc_tgt=}" ;;
 	esac
 done
 [ -n "$run" ] || fatal "no vsc_run= on the kernel command line"
@@ -68,6 +73,11 @@ done
 [ -d "/host$ws" ] || mkdir -p "/host$ws" || fatal "creating $ws"
 mount -t 9p -o trans=virtio,version=9p2000.L,ro,cache=loose,msize=262144 ws "/host$ws" ||
 	fatal "mounting the workspace (9p tag ws) on $ws failed"
+if [ -n "$tgt" ]; then
+	mkdir -p "/host$tgt" || fatal "creating $tgt"
+	mount -t 9p -o trans=virtio,version=9p2000.L,ro,cache=loose,msize=262144 tgt "/host$tgt" ||
+		fatal "mounting the target directory (9p tag tgt) on $tgt failed"
+fi
 mount -t 9p -o trans=virtio,version=9p2000.L,msize=262144 out "/host$run" ||
 	fatal "mounting the output share (9p tag out) on $run failed"
 

@@ -4,7 +4,9 @@
 //! checkers (`rig_checks.rs`) use on the files a two-process run leaves:
 //! [`candump`] logs and [`dbc`]-driven decoding (the daemon's `--record` CSV
 //! is read with `vscd::record_csv`, beside its writer). Those need no vcan
-//! and are unit-tested by the normal `cargo test`.
+//! and are unit-tested by the normal `cargo test`. For the real CAN
+//! controllers of the microVM (two SJA1000 on one emulated bus): [`can_pair`]
+//! names them and [`link`] reads their state with iproute2.
 //!
 //! Invariant: nothing here ever turns "no vcan" into success. Opening a socket
 //! on a kernel without CAN is an error ([`VcanError::Open`]) whose message
@@ -12,6 +14,7 @@
 
 pub mod candump;
 pub mod dbc;
+pub mod link;
 
 use std::time::{Duration, Instant};
 
@@ -22,6 +25,22 @@ pub const IFACE_ENV: &str = "VSC_VCAN_IF";
 
 /// Interface used when [`IFACE_ENV`] is unset.
 pub const DEFAULT_IFACE: &str = "vcan0";
+
+/// Environment variable naming the pair of real CAN interfaces on one bus
+/// (`canA,canB`), set by the harness (`can0,can1` in the microVM).
+pub const PAIR_ENV: &str = "VSC_CAN_PAIR";
+
+/// The pair of real CAN interfaces joined by one bus, from [`PAIR_ENV`].
+/// Unset or malformed is an error (the tests that need it fail, never skip).
+pub fn can_pair() -> Result<(String, String), VcanError> {
+    let v = std::env::var(PAIR_ENV).unwrap_or_default();
+    match v.split_once(',') {
+        Some((a, b)) if !a.is_empty() && !b.is_empty() && a != b => {
+            Ok((a.to_owned(), b.to_owned()))
+        }
+        _ => Err(VcanError::NoPair(v)),
+    }
+}
 
 /// Errors from the vcan test support code.
 #[derive(Debug, thiserror::Error)]
@@ -58,6 +77,12 @@ pub enum VcanError {
         /// The OS error.
         source: std::io::Error,
     },
+    /// [`PAIR_ENV`] does not name two interfaces.
+    #[error(
+        "{PAIR_ENV}={0:?} does not name two CAN interfaces on one bus (canA,canB); \
+         `cargo xtask vcan` sets it to the microVM's emulated SJA1000 pair can0,can1"
+    )]
+    NoPair(String),
     /// No frame with the wanted identifier arrived in time.
     #[error("no frame with id {id:#x} on {iface:?} within {timeout:?}")]
     Timeout {
@@ -104,6 +129,66 @@ impl TestSocket {
             sock,
             iface: iface.to_owned(),
         })
+    }
+
+    /// Opens a raw socket on `iface` that receives every data and remote
+    /// frame, standard and extended, and, with `errors`, every error frame
+    /// the driver reports (`CAN_RAW_ERR_FILTER` = all classes).
+    pub fn open_all(iface: &str, errors: bool) -> Result<Self, VcanError> {
+        let s = Self::open(iface, 0, 0)?;
+        if errors {
+            s.sock
+                .set_error_filter_accept_all()
+                .map_err(|source| VcanError::SocketOption {
+                    option: "CAN_RAW_ERR_FILTER",
+                    iface: iface.to_owned(),
+                    source,
+                })?;
+        }
+        Ok(s)
+    }
+
+    /// The next frame of any kind, or `None` if none arrives within `timeout`.
+    pub fn recv_any(&self, timeout: Duration) -> Result<Option<CanFrame>, VcanError> {
+        match self.sock.read_frame_timeout(timeout) {
+            Ok(f) => Ok(Some(f)),
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock
+                ) =>
+            {
+                Ok(None)
+            }
+            Err(source) => Err(VcanError::Io {
+                op: "read_frame",
+                iface: self.iface.clone(),
+                source,
+            }),
+        }
+    }
+
+    /// Sends one frame, waiting out a full transmit queue (ENOBUFS: the
+    /// driver has one frame in flight and the qdisc holds `txqueuelen`);
+    /// returns how many times it had to wait (1 ms each, at most `max_waits`).
+    pub fn send_paced(&self, frame: &CanFrame, max_waits: u32) -> Result<u32, VcanError> {
+        let mut waits = 0;
+        loop {
+            match self.sock.write_frame(frame) {
+                Ok(()) => return Ok(waits),
+                Err(e) if e.raw_os_error() == Some(libc::ENOBUFS) && waits < max_waits => {
+                    waits += 1;
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+                Err(source) => {
+                    return Err(VcanError::Io {
+                        op: "write_frame",
+                        iface: self.iface.clone(),
+                        source,
+                    });
+                }
+            }
+        }
     }
 
     /// Sends one frame.

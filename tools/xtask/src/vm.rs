@@ -10,7 +10,18 @@
 //! - A failure is never a skip: a VM that does not boot, dies, or leaves any
 //!   test without a result is an error naming the console log and its tail.
 //! - Both modes run the same `tools/vm/guest-run.sh` over the same run
-//!   directory (`target/vm/runs/<id>/`), so a test sees identical paths.
+//!   directory (`<target>/vm/runs/<id>/`), so a test sees identical paths.
+//! - `<target>` is cargo's target directory (`CARGO_TARGET_DIR`, the
+//!   `build.target-dir` setting, or `target/`), the one the test binaries are
+//!   built into: the VM's cache and runs live beside them, and a target
+//!   directory outside the workspace that the guest would hide under a tmpfs
+//!   is shared into the guest at its own path.
+//! - In the VM the guest also has a pair of real CAN controllers (two emulated
+//!   Kvaser PCIcan boards, SJA1000, on one QEMU `can-bus`), driven by the
+//!   kernel's `sja1000` + `kvaser_pci` drivers: `can0` and `can1`
+//!   ([`CAN_PAIR`]), set up by `guest-run.sh` for every test at 1 Mbit/s.
+//!   A test that needs them ([`GuestTest::on_can_pair`]) runs natively only
+//!   where `VSC_CAN_PAIR` names such a pair on the host.
 //! - The only process ever killed is the qemu child this module spawned.
 
 mod cpio;
@@ -51,11 +62,19 @@ impl Mode {
     }
 }
 
+/// The guest's two real CAN interfaces, joined by one emulated bus.
+pub const CAN_PAIR: [&str; 2] = ["can0", "can1"];
+
+/// Bit rate `guest-run.sh` gives the pair (`ip link set canX type can bitrate`).
+pub const CAN_PAIR_BITRATE: u32 = 1_000_000;
+
 /// Harness settings.
 #[derive(Debug, Clone)]
 pub struct VmOptions {
-    /// Workspace root (holds `target/` and `tools/vm/`).
+    /// Workspace root (holds `tools/vm/`).
     pub root: PathBuf,
+    /// Cargo's target directory (absolute): the test binaries and `vm/`.
+    pub target_dir: PathBuf,
     /// Native, VM, or decide by probing.
     pub mode: Mode,
     /// CAN interface the tests use (exported as `VSC_VCAN_IF`).
@@ -69,10 +88,12 @@ pub struct VmOptions {
 }
 
 impl VmOptions {
-    /// Defaults for `root`: mode from `VSC_VCAN_MODE`, interface from
-    /// `VSC_VCAN_IF` (or `vcan0`), boot timeout from `VSC_VM_BOOT_TIMEOUT`
-    /// seconds (or 120), 1 GiB, 2 CPUs.
+    /// Defaults for `root`: target directory from `cargo metadata`, mode
+    /// from `VSC_VCAN_MODE`, interface from `VSC_VCAN_IF` (or `vcan0`), boot
+    /// timeout from `VSC_VM_BOOT_TIMEOUT` seconds (or 120), 1 GiB, 2 CPUs.
     pub fn new(root: impl Into<PathBuf>) -> Result<Self> {
+        let root = root.into();
+        let target_dir = cargo_target_dir(&root)?;
         let iface = std::env::var("VSC_VCAN_IF")
             .ok()
             .filter(|s| !s.is_empty())
@@ -92,7 +113,8 @@ impl VmOptions {
             Err(_) => Duration::from_secs(120),
         };
         Ok(Self {
-            root: root.into(),
+            root,
+            target_dir,
             mode: Mode::from_env()?,
             iface,
             boot_timeout,
@@ -101,10 +123,54 @@ impl VmOptions {
         })
     }
 
-    /// `target/vm/`: cached kernel, debs, logs and run directories.
+    /// `<target>/vm/`: cached kernel, debs, logs and run directories.
     pub fn vm_dir(&self) -> PathBuf {
-        self.root.join("target").join("vm")
+        self.target_dir.join("vm")
     }
+
+    /// True if the guest must mount the target directory itself: it lies
+    /// outside the workspace, below a directory the guest covers with a tmpfs.
+    fn target_needs_share(&self) -> bool {
+        !self.target_dir.starts_with(&self.root) && hidden_in_guest(&self.target_dir)
+    }
+}
+
+/// Cargo's target directory for the workspace at `root`, as `cargo
+/// metadata` resolves it (`CARGO_TARGET_DIR`, relative to `root` as for the
+/// cargo commands this harness runs there; `build.target-dir`; `target/`).
+fn cargo_target_dir(root: &Path) -> Result<PathBuf> {
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let out = Command::new(cargo)
+        .current_dir(root)
+        .args(["metadata", "--format-version", "1", "--no-deps"])
+        .stderr(Stdio::inherit())
+        .output()
+        .context("running cargo metadata")?;
+    ensure!(
+        out.status.success(),
+        "cargo metadata failed ({})",
+        out.status
+    );
+    target_dir_from_metadata(&out.stdout)
+}
+
+/// `target_directory` of `cargo metadata`'s JSON, canonicalised when it exists.
+fn target_dir_from_metadata(json: &[u8]) -> Result<PathBuf> {
+    let v: serde_json::Value =
+        serde_json::from_slice(json).context("parsing cargo metadata output")?;
+    let dir = v
+        .get("target_directory")
+        .and_then(|d| d.as_str())
+        .map(PathBuf::from)
+        .context("cargo metadata names no target_directory")?;
+    ensure!(
+        dir.is_absolute(),
+        "cargo metadata gave a relative target directory {}",
+        dir.display()
+    );
+    // The guest resolves paths inside its chroot of the host root: a symlink
+    // in the path must not point elsewhere than the host sees.
+    Ok(fs::canonicalize(&dir).unwrap_or(dir))
 }
 
 /// One test: a shell snippet run by `/bin/sh` in a directory, with a timeout.
@@ -120,6 +186,8 @@ pub struct GuestTest {
     pub cwd: Option<PathBuf>,
     /// Killed (TERM, then KILL 5 s later) after this long.
     pub timeout: Duration,
+    /// Needs the real CAN pair ([`CAN_PAIR`] in the VM, `VSC_CAN_PAIR` natively).
+    pub needs_can_pair: bool,
 }
 
 impl GuestTest {
@@ -130,7 +198,14 @@ impl GuestTest {
             script: script.into(),
             cwd: None,
             timeout,
+            needs_can_pair: false,
         }
+    }
+
+    /// Marks the test as needing the real CAN pair (`VSC_CAN_PAIR`).
+    pub fn on_can_pair(mut self) -> Self {
+        self.needs_can_pair = true;
+        self
     }
 
     /// A test that execs one program with arguments (quoted for the shell).
@@ -365,12 +440,18 @@ pub fn smoke_tests(opts: &VmOptions) -> Result<Vec<GuestTest>> {
         .filter(|b| b.kind.iter().any(|k| k == "test") && b.name != RIG_CHECKS)
         .map(|b| {
             // kill_tests runs the binaries as processes (by these paths).
-            b.to_test(
-                &["--test-threads=1", "--nocapture"],
-                Duration::from_secs(if b.name == "kill_tests" { 400 } else { 90 }),
-            )
-            .with_env("VSC_VSCD_BIN", &vscd)
-            .with_env("VSC_EMU_BIN", &emu)
+            let t = b
+                .to_test(
+                    &["--test-threads=1", "--nocapture"],
+                    Duration::from_secs(if b.name == "kill_tests" { 400 } else { 90 }),
+                )
+                .with_env("VSC_VSCD_BIN", &vscd)
+                .with_env("VSC_EMU_BIN", &emu);
+            if b.name == CAN_PAIR_TESTS {
+                t.on_can_pair()
+            } else {
+                t
+            }
         })
         .collect();
     ensure!(
@@ -391,8 +472,13 @@ pub fn smoke_tests(opts: &VmOptions) -> Result<Vec<GuestTest>> {
             .into_iter()
             .filter(|t| t.name != REALTIME_TEST),
     );
+    tests.push(can_pair_rig_test(opts, checks, &emu, &vscd, false)?);
+    tests.push(can_pair_rig_test(opts, checks, &emu, &vscd, true)?);
     Ok(tests)
 }
+
+/// The test target of `vsc-vcan-tests` on the real CAN pair (`can_pair.rs`).
+pub const CAN_PAIR_TESTS: &str = "can_pair";
 
 /// Name of the realtime rig run, which [`smoke_tests`] leaves out.
 pub const REALTIME_TEST: &str = "rig_realtime";
@@ -605,6 +691,132 @@ echo "two-process realtime run: $(( (t1 - t0) / 1000000 )) ms wall; vsc-emu exit
     ]
 }
 
+/// Name of the lockstep rig run over the real CAN pair.
+pub const CAN_PAIR_RIG_TEST: &str = "rig_can_pair_lockstep";
+
+/// Name of its twin on vcan (the same configuration, both processes on vcan0).
+pub const VCAN_2KHZ_RIG_TEST: &str = "rig_lockstep_2khz";
+
+/// The lockstep two-process rig run over the real CAN pair: `vscd` on the
+/// first controller, `vsc-emu` on the second, one emulated bus between them
+/// (SJA1000s, the kernel's sja1000 driver), `bus.bitrate = 1000000`.
+///
+/// The configuration is `config/vcan_realtime.toml` (design example 2's
+/// controllers at 2 kHz sampling: 20 kHz needs 40 000 frames/s, which a
+/// classic 1 Mbit/s bus cannot carry, and vscd refuses it over the bus-load
+/// budget, at most 2863 Hz) made a lockstep run as the vcan rig runs are:
+/// `[rt]` unprioritised and sample-paced, the shortened paper sequence
+/// (connect 0.5 s, disconnect 1.0 s, end 1.2 s), a 5 s CAN timeout. Checker
+/// `lockstep_2khz_run_holds_400_v`: the lockstep figures of the vcan runs
+/// (one tick per sample, nothing lost or rejected, the steps where the
+/// emulator applied them) and the 2 kHz configuration's own (mean v_o within
+/// 400 V +- 2 % from 0.5 s); over the pair also the record bit-identical to
+/// the twin's on vcan (which runs first). The in-process `vscd --emulate
+/// --lockstep` run is compared and printed, not asserted: at this 2 kHz /
+/// f_sw 1 kHz configuration the two-process run leaves it where the PWM
+/// comes on, on vcan as on the pair.
+///
+/// With `on_pair` false, the twin on vcan: both processes on `$VSC_VCAN_IF`
+/// (same file, same checker), so the two can be compared figure by figure.
+pub fn can_pair_rig_test(
+    opts: &VmOptions,
+    checks: &TestBinary,
+    emu: &Path,
+    vscd: &Path,
+    on_pair: bool,
+) -> Result<GuestTest> {
+    let config = can_pair_config(&opts.root.join("config/vcan_realtime.toml"))?;
+    let (name, pick) = if on_pair {
+        (
+            CAN_PAIR_RIG_TEST,
+            r#"ifa=${VSC_CAN_PAIR%,*} ifb=${VSC_CAN_PAIR#*,}
+[ -n "$ifa" ] && [ -n "$ifb" ] && [ "$ifa" != "$ifb" ] || fail "VSC_CAN_PAIR=$VSC_CAN_PAIR is not a pair""#,
+        )
+    } else {
+        (VCAN_2KHZ_RIG_TEST, r#"ifa=$VSC_VCAN_IF ifb=$VSC_VCAN_IF"#)
+    };
+    let script = format!(
+        r#"d="$VSC_RUN_DIR/{name}"
+mkdir -p "$d"
+cfg="$d/config.toml"
+cat >"$cfg" <<'VSC_EOF' || exit 1
+{config}
+VSC_EOF
+{prelude}
+{pick}
+ip -details -statistics link show dev "$ifa" >"$d/link-before.txt" || fail "no $ifa"
+ip -details -statistics link show dev "$ifb" >>"$d/link-before.txt" || fail "no $ifb"
+{start_vscd}
+t0=$(date +%s%N)
+{emu} --interface "$ifb" --clock lockstep --config "$cfg" --sequence 	--duration-s {LOCKSTEP_END_S:?} --base {DEFAULT_BASE} --pwm-timeout-ms 5000 >"$d/emu.out" 2>&1 &
+epid=$!
+emu_rc=0
+wait $epid || emu_rc=$?
+t1=$(date +%s%N)
+{stop_vscd}
+ip -details -statistics link show dev "$ifa" >"$d/link-after.txt"
+ip -details -statistics link show dev "$ifb" >>"$d/link-after.txt"
+cat "$d/emu.out" "$d/vscd.out" "$d/link-after.txt"
+echo "two-process lockstep run over $ifa/$ifb: $(( (t1 - t0) / 1000000 )) ms wall; vsc-emu exit $emu_rc, vscd exit $vrc"
+[ $emu_rc -eq 0 ] && [ $vrc -eq 0 ] || fail "vsc-emu or vscd failed"
+{check_state}
+{run_check}"#,
+        check_state = if on_pair {
+            r#"[ "$(grep -c 'can state ERROR-ACTIVE' "$d/link-after.txt")" -eq 2 ] || fail "a controller left ERROR-ACTIVE"
+export VSC_CHECK_TWIN_RECORD="$VSC_RUN_DIR/rig_lockstep_2khz/record.csv""#
+        } else {
+            ""
+        },
+        prelude = RIG_PRELUDE,
+        start_vscd = start_vscd_on(vscd, "\"$ifa\"", "sample", true),
+        stop_vscd = STOP_VSCD,
+        emu = sh_quote(emu.as_os_str()),
+        run_check = run_check(checks, "lockstep_2khz_run_holds_400_v"),
+    );
+    let t = rig_test(name, script, checks);
+    Ok(if on_pair { t.on_can_pair() } else { t })
+}
+
+/// `base` (a vscd configuration) made a lockstep rig run on a 1 Mbit/s bus:
+/// the keys [`can_pair_rig_test`] lists are set, everything else is kept.
+fn can_pair_config(base: &Path) -> Result<String> {
+    let text = fs::read_to_string(base).with_context(|| format!("reading {}", base.display()))?;
+    let mut t: toml::Table =
+        toml::from_str(&text).with_context(|| format!("parsing {}", base.display()))?;
+    let mut put = |table: &str, key: &str, v: toml::Value| -> Result<()> {
+        let tab = t
+            .get_mut(table)
+            .and_then(|x| x.as_table_mut())
+            .with_context(|| format!("{} has no [{table}]", base.display()))?;
+        ensure!(
+            tab.contains_key(key),
+            "{} has no {table}.{key} to override",
+            base.display()
+        );
+        tab.insert(key.to_owned(), v);
+        Ok(())
+    };
+    use toml::Value::{Boolean, Float, Integer, String as Str};
+    put("daemon", "rig_id", Str("can-pair-lockstep".into()))?;
+    put("daemon", "connect_s", Float(LOCKSTEP_CONNECT_S))?;
+    put("daemon", "disconnect_s", Float(LOCKSTEP_DISCONNECT_S))?;
+    put("daemon", "status_hz", Float(0.0))?;
+    put("rt", "priority", Integer(0))?;
+    put("rt", "mlockall", Boolean(false))?;
+    put("rt", "timing", Str("sample".into()))?;
+    put("rt", "overrun_limit", Integer(0))?;
+    put("bus", "interface", Str(CAN_PAIR[0].into()))?;
+    put("bus", "bitrate", Integer(i64::from(CAN_PAIR_BITRATE)))?;
+    put("bus", "base_id", Integer(0x100))?;
+    // 5 s at 2 kHz: a TCG stall must not fault a lockstep run.
+    put("bus", "can_timeout_periods", Integer(10_000))?;
+    Ok(format!(
+        "# {} made a lockstep run over the real CAN pair (tools/xtask/src/vm.rs, can_pair_config)\n{}",
+        base.display(),
+        toml::to_string(&t).context("writing the configuration")?
+    ))
+}
+
 /// A rig snippet as a test run in the checkers' package directory.
 fn rig_test(name: &str, script: String, checks: &TestBinary) -> GuestTest {
     GuestTest::shell(name, script, Duration::from_secs(170))
@@ -625,8 +837,13 @@ fail() {
 /// Starts vscd on the interface and waits until it has reported its RT
 /// set-up (its socket is bound then), so it sees the stage's first sample.
 fn start_vscd(vscd: &Path, timing: &str, stage_sequence: bool) -> String {
+    start_vscd_on(vscd, "\"$VSC_VCAN_IF\"", timing, stage_sequence)
+}
+
+/// [`start_vscd`] on the interface the shell word `iface` expands to.
+fn start_vscd_on(vscd: &Path, iface: &str, timing: &str, stage_sequence: bool) -> String {
     format!(
-        r#"{vscd} --interface "$VSC_VCAN_IF" "$cfg" --timing {timing} {seq} 	--record "$d/record.csv" --json "$d/summary.json" -q --no-telemetry >"$d/vscd.out" 2>"$d/vscd.err" &
+        r#"{vscd} --interface {iface} "$cfg" --timing {timing} {seq} 	--record "$d/record.csv" --json "$d/summary.json" -q --no-telemetry >"$d/vscd.out" 2>"$d/vscd.err" &
 vpid=$!
 n=0
 while [ ! -s "$d/vscd.err" ]; do
@@ -708,14 +925,23 @@ echo "controller exit $peer_rc, vsc-emu exit $emu_rc after SIGTERM"
 /// within [`VmOptions::boot_timeout`], qemu died, a result is missing).
 pub fn run_vcan_tests(opts: &VmOptions, tests: &[GuestTest]) -> Result<RunReport> {
     ensure!(!tests.is_empty(), "no vcan tests to run");
+    let pair_needed = tests.iter().any(|t| t.needs_can_pair);
+    let host_pair = native_can_pair();
     let mode = match opts.mode {
-        Mode::Auto if native_vcan(&opts.iface) => Mode::Native,
+        Mode::Auto if native_vcan(&opts.iface) && (!pair_needed || host_pair.is_some()) => {
+            Mode::Native
+        }
         Mode::Auto => Mode::Vm,
         Mode::Native => {
             ensure!(
                 native_vcan(&opts.iface),
                 "VSC_VCAN_MODE=native but the host kernel cannot create {}",
                 opts.iface
+            );
+            ensure!(
+                !pair_needed || host_pair.is_some(),
+                "VSC_VCAN_MODE=native, but tests need a pair of real CAN interfaces on one \
+                 bus: set VSC_CAN_PAIR=canA,canB (both up), or run them in the microVM"
             );
             Mode::Native
         }
@@ -771,6 +997,16 @@ fn hidden_in_guest(p: &Path) -> bool {
     GUEST_TMPFS.iter().any(|d| p.starts_with(d))
 }
 
+/// The host's `VSC_CAN_PAIR` (`canA,canB`) if set and both interfaces exist.
+fn native_can_pair() -> Option<String> {
+    let v = std::env::var("VSC_CAN_PAIR").ok()?;
+    let (a, b) = v.split_once(',')?;
+    [a, b]
+        .iter()
+        .all(|i| !i.is_empty() && Path::new("/sys/class/net").join(i).exists())
+        .then_some(v)
+}
+
 /// True if `iface` exists or the host kernel lets us create it as a vcan.
 fn native_vcan(iface: &str) -> bool {
     if Path::new("/sys/class/net").join(iface).exists() {
@@ -814,12 +1050,20 @@ fn new_run_dir(opts: &VmOptions, tests: &[GuestTest], mode: Mode) -> Result<Path
     )
     .context("copying tools/vm/guest-run.sh")?;
     let in_vm = if mode == Mode::Vm { "1" } else { "0" };
+    // The pair: the guest's own in the VM; natively the host's VSC_CAN_PAIR
+    // (configured by its owner; guest-run.sh only checks it), or none.
+    let pair = match mode {
+        Mode::Vm => CAN_PAIR.join(","),
+        _ => native_can_pair().unwrap_or_default(),
+    };
     fs::write(
         run.join("env.sh"),
         format!(
-            "export VSC_VCAN_IF={}\nexport VSC_RUN_DIR={}\nexport VSC_IN_VM={in_vm}\n",
+            "export VSC_VCAN_IF={}\nexport VSC_RUN_DIR={}\nexport VSC_IN_VM={in_vm}\n\
+             export VSC_CAN_PAIR={}\nexport VSC_CAN_BITRATE={CAN_PAIR_BITRATE}\n",
             sh_quote(OsStr::new(&opts.iface)),
             sh_quote(run.as_os_str()),
+            sh_quote(OsStr::new(&pair)),
         ),
     )?;
     for (i, t) in tests.iter().enumerate() {
@@ -907,10 +1151,20 @@ fn boot_and_run(
         .arg(&initrd)
         .arg("-append")
         .arg(format!(
-            "console=ttyS0 panic=-1 quiet vsc_run={} vsc_ws={}",
+            "console=ttyS0 panic=-1 quiet vsc_run={} vsc_ws={}{}",
             run.display(),
-            opts.root.display()
+            opts.root.display(),
+            if opts.target_needs_share() {
+                format!(" vsc_tgt={}", opts.target_dir.display())
+            } else {
+                String::new()
+            }
         ))
+        // The real CAN pair: two Kvaser PCIcan boards (one SJA1000 each) on
+        // one emulated bus; the guest's kvaser_pci driver makes them can0, can1.
+        .args(["-object", "can-bus,id=canbus0"])
+        .args(["-device", "kvaser_pci,canbus=canbus0"])
+        .args(["-device", "kvaser_pci,canbus=canbus0"])
         // multidevs=remap: the host root spans several filesystems (/proc and
         // /sys both have inode 1); without it their 9p file IDs collide and the
         // guest mounts sysfs over what it thinks is /proc as well.
@@ -930,8 +1184,16 @@ fn boot_and_run(
         .arg(format!(
             "local,path={},mount_tag=out,security_model=none",
             run.display()
-        ))
-        .stdin(Stdio::null())
+        ));
+    if opts.target_needs_share() {
+        // A target directory under /tmp (outside the workspace): the test
+        // binaries and the run directory, at their own path (9p tag tgt).
+        cmd.arg("-virtfs").arg(format!(
+            "local,path={},mount_tag=tgt,security_model=none,readonly=on,multidevs=remap",
+            opts.target_dir.display()
+        ));
+    }
+    cmd.stdin(Stdio::null())
         .stdout(log.try_clone()?)
         .stderr(log);
     println!(
@@ -1116,6 +1378,40 @@ mod tests {
         assert_eq!(t.script, "exec '/bin/echo' 'a b' '$HOME'");
         let t = t.with_env("K", "v w");
         assert_eq!(t.script, "export K='v w'\nexec '/bin/echo' 'a b' '$HOME'");
+    }
+
+    #[test]
+    fn target_directory_comes_from_cargo_metadata() {
+        let json = br#"{"packages":[],"target_directory":"/nonexistent/target-x","version":1}"#;
+        assert_eq!(
+            target_dir_from_metadata(json).expect("valid"),
+            Path::new("/nonexistent/target-x")
+        );
+        assert!(target_dir_from_metadata(br#"{"target_directory":"rel"}"#).is_err());
+        assert!(target_dir_from_metadata(b"{}").is_err());
+    }
+
+    #[test]
+    fn can_pair_config_is_the_2khz_file_made_a_1_mbit_lockstep_run() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let text = can_pair_config(&root.join("config/vcan_realtime.toml")).expect("config");
+        let t: toml::Table = toml::from_str(&text).expect("TOML");
+        let get = |a: &str, b: &str| t[a][b].clone();
+        assert_eq!(get("bus", "bitrate").as_integer(), Some(1_000_000));
+        assert_eq!(get("bus", "interface").as_str(), Some("can0"));
+        assert_eq!(get("rt", "timing").as_str(), Some("sample"));
+        assert_eq!(get("daemon", "connect_s").as_float(), Some(0.5));
+        assert_eq!(get("daemon", "disconnect_s").as_float(), Some(1.0));
+        // Everything else as in the file: 2 kHz, within 1 Mbit/s's 2863 Hz.
+        assert_eq!(get("control", "f_sample_hz").as_float(), Some(2000.0));
+        assert_eq!(get("plant", "f_sw_hz").as_float(), Some(1000.0));
+        let dir = std::env::temp_dir().join(format!("xtask-cfg-{}", std::process::id()));
+        fs::create_dir_all(&dir).expect("temp dir");
+        let f = dir.join("no_rt.toml");
+        fs::write(&f, "[daemon]\nrig_id = \"x\"\n").expect("write");
+        let e = can_pair_config(&f).expect_err("no [rt]");
+        assert!(e.to_string().contains("connect_s"), "{e}");
+        let _ = fs::remove_dir_all(&dir);
     }
 
     #[test]

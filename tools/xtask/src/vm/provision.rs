@@ -11,6 +11,9 @@
 //!   interrupted run re-provisions instead of booting half a kernel.
 //! - Modules are stored uncompressed (busybox insmod cannot read .ko.xz) in
 //!   dependency order computed from each module's own `.modinfo` `depends=`.
+//! - `target/vm/kernel/wanted` records the module list it was built for; a
+//!   cached kernel directory built for another list (an older harness) is
+//!   rebuilt from the cached .deb, never booted without a module it needs.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
@@ -31,10 +34,14 @@ const HOST_PACKAGES: &[(&str, HostCheck)] = &[
 
 /// Modules the guest needs; their dependencies are added from `modules.dep`.
 /// Order matters only as a tie-break: dependencies always load first.
+/// `sja1000` + `kvaser_pci` drive the two emulated Kvaser PCIcan boards
+/// (SJA1000 controllers on one QEMU `can-bus`) that give the guest can0/can1.
 const WANTED_MODULES: &[&str] = &[
     "can",
     "can_raw",
     "can_dev",
+    "sja1000",
+    "kvaser_pci",
     "vcan",
     "virtio_pci",
     "9pnet_virtio",
@@ -260,6 +267,7 @@ fn ensure_kernel(apt: &mut Apt, vm_dir: &Path) -> Result<VmImage> {
         names.push(name);
     }
     fs::write(staged.join("modules/order"), names.join("\n") + "\n")?;
+    fs::write(staged.join("wanted"), wanted_list())?;
     remove_dir_if_exists(&kdir)?;
     fs::rename(&staged, &kdir)?;
     fs::write(kdir.join("READY"), format!("{pkg}\n"))?;
@@ -277,6 +285,9 @@ fn load_kernel_dir(kdir: &Path) -> Result<Option<VmImage>> {
     let Ok(pkg) = fs::read_to_string(kdir.join("READY")) else {
         return Ok(None);
     };
+    if fs::read_to_string(kdir.join("wanted")).ok().as_deref() != Some(wanted_list().as_str()) {
+        return Ok(None);
+    }
     let kernel = kdir.join("vmlinuz");
     let Ok(order) = fs::read_to_string(kdir.join("modules/order")) else {
         return Ok(None);
@@ -294,6 +305,11 @@ fn load_kernel_dir(kdir: &Path) -> Result<Option<VmImage>> {
         modules,
         kernel_package: pkg.trim().to_owned(),
     }))
+}
+
+/// The content of `kernel/wanted`: [`WANTED_MODULES`], one a line.
+fn wanted_list() -> String {
+    WANTED_MODULES.iter().map(|m| format!("{m}\n")).collect()
 }
 
 /// Writes the gzip-compressed newc initramfs: busybox, `/init`, the modules
