@@ -71,12 +71,23 @@ fn configure(iface: &str, bitrate: u32) {
 }
 
 /// Re-applies the harness's set-up of the pair when dropped (also when the
-/// test panics), so a test that changes the bus cannot leak the change.
+/// test panics), so a test that changes the bus cannot leak the change; an
+/// interface already as set up is left alone (each set-up costs about a
+/// second under TCG).
 struct Restore(Vec<String>);
 
 impl Drop for Restore {
     fn drop(&mut self) {
         for i in &self.0 {
+            let as_set_up = link::show(i).is_ok_and(|l| {
+                l.operstate == "UP"
+                    && l.state == "ERROR-ACTIVE"
+                    && l.bitrate == u64::from(configured_bitrate())
+                    && l.restart_ms == 100
+            });
+            if as_set_up {
+                continue;
+            }
             // Best effort in a drop: report, do not panic while panicking.
             let rate = configured_bitrate().to_string();
             for args in [
@@ -190,13 +201,19 @@ fn transfer(
     window: Option<usize>,
 ) -> Transfer {
     let read = AtomicUsize::new(0);
+    // Unpaced, frames are expected to be lost: no need to wait long for them.
+    let quiet = if window.is_some() {
+        QUIET
+    } else {
+        Duration::from_millis(500)
+    };
     let t0 = Instant::now();
     let (got, rx_errors, last, send_waits) = std::thread::scope(|s| {
         let receiver = s.spawn(|| {
             let mut got = Vec::with_capacity(frames.len());
             let mut errors = Vec::new();
             let mut last = t0;
-            let mut wait = QUIET;
+            let mut wait = quiet;
             loop {
                 match check(rx.recv_any(wait)) {
                     Some(f) if f.is_error_frame() => errors.push(f),
@@ -466,10 +483,8 @@ fn qemu_models_no_bit_time() {
         .map(|i| CanFrame::new(std_id(0x555), &payload(i, 8)).expect("valid frame"))
         .collect();
     let mut report = String::new();
-    let mut at = Vec::new();
-    for bitrate in [125_000u32, 1_000_000] {
-        configure(&a, bitrate);
-        configure(&b, bitrate);
+    let mut at: Vec<(u32, f64)> = Vec::new();
+    let mut measure = |bitrate: u32, report: &mut String| {
         let sa = check(TestSocket::open_all(&a, true));
         let sb = check(TestSocket::open_all(&b, true));
         let t = transfer(&sa, &sb, &frames, Some(WINDOW));
@@ -486,16 +501,16 @@ fn qemu_models_no_bit_time() {
         );
         print!("{line}");
         report.push_str(&line);
-        at.push(s);
-    }
-    let line = format!(
-        "125 kbit/s took {:.2} x the time of 1 Mbit/s (the wire: 8 x)\n",
-        at[0] / at[1]
-    );
-    print!("{line}");
-    report.push_str(&line);
-
+        at.push((bitrate, s));
+    };
+    // Twice at each rate (the best counts), so a slow moment of the host
+    // does not pass for bit time; between the two rates, the controllers at
+    // different rates (one set-up costs about a second under TCG).
     configure(&a, 125_000);
+    configure(&b, 125_000);
+    measure(125_000, &mut report);
+    measure(125_000, &mut report);
+
     configure(&b, 1_000_000);
     let sa = check(TestSocket::open_all(&a, true));
     let sb = check(TestSocket::open_all(&b, true));
@@ -518,6 +533,25 @@ fn qemu_models_no_bit_time() {
             "{iface} with mismatched bit rates"
         );
     }
+    drop((sa, sb));
+
+    configure(&a, 1_000_000);
+    measure(1_000_000, &mut report);
+    measure(1_000_000, &mut report);
+    let best = |rate: u32| {
+        at.iter()
+            .filter(|(r, _)| *r == rate)
+            .map(|(_, s)| *s)
+            .fold(f64::INFINITY, f64::min)
+    };
+    let line = format!(
+        "best of two: 125 kbit/s {:.3} s, 1 Mbit/s {:.3} s: {:.2} x (the wire: 8 x)\n",
+        best(125_000),
+        best(1_000_000),
+        best(125_000) / best(1_000_000)
+    );
+    print!("{line}");
+    report.push_str(&line);
     let line = "100 frames each way with the controllers at 125 kbit/s and 1 Mbit/s: all crossed, \
                 both ERROR-ACTIVE, no bus error\n";
     print!("{line}");
