@@ -26,7 +26,13 @@
 //!   lockstep check above (one tick per sample, nothing lost or rejected, the
 //!   steps where the emulator applied them, bit-identical to the in-process
 //!   run) and that configuration's own figure, mean v_o 400 V +- 2 % from 0.5 s;
-//! - [`realtime_run_holds_400_v`]: a realtime run (daemon timer-paced,
+//! - [`split_lockstep_run_holds_400_v`]: the split topology's lockstep run
+//!   over the pair (the stage's inner loops at 20 kHz, vscd's DC-bus loop
+//!   at 2 kHz over StageReport / Reference): one daemon tick per report,
+//!   every report answered, nothing lost or rejected, no stage trip or
+//!   watchdog, mean v_o 400 V +- 2 % from 0.5 s; the in-process split run
+//!   compared;
+//! - [`realtime_run_holds_400_v`] (either topology): a realtime run (daemon timer-paced,
 //!   emulator on its own clock, 2 kHz) held the mean v_o at 400 V +- 2 % in
 //!   the steady-state window under load, recorded >= 2 s and never left the
 //!   running state; it prints the deadline statistics, the overruns and the
@@ -88,6 +94,8 @@ fn settings() -> vscd::config::Settings {
 /// and the samples its sequence acted on.
 struct EmuOut {
     fields: Vec<(String, f64)>,
+    /// The split topology's stage counters (`vsc-emu: stage reports N ...`).
+    stage: Vec<(String, f64)>,
     steps: Vec<u64>,
 }
 
@@ -98,13 +106,18 @@ impl EmuOut {
             .lines()
             .find(|l| l.starts_with("vsc-emu: periods "))
             .unwrap_or_else(|| panic!("no counters line in the vsc-emu output:\n{text}"));
-        let toks: Vec<&str> = line.split_whitespace().collect();
-        let mut fields = Vec::new();
-        for w in toks.windows(2) {
-            if let Ok(v) = w[1].parse::<f64>() {
-                fields.push((w[0].to_owned(), v));
-            }
-        }
+        let pairs = |line: &str| -> Vec<(String, f64)> {
+            let toks: Vec<&str> = line.split_whitespace().collect();
+            toks.windows(2)
+                .filter_map(|w| w[1].parse::<f64>().ok().map(|v| (w[0].to_owned(), v)))
+                .collect()
+        };
+        let fields = pairs(line);
+        let stage = text
+            .lines()
+            .find(|l| l.starts_with("vsc-emu: stage reports "))
+            .map(pairs)
+            .unwrap_or_default();
         let steps = text
             .lines()
             .find_map(|l| l.strip_prefix("vsc-emu: sequence steps at samples "))
@@ -114,7 +127,20 @@ impl EmuOut {
                     .collect()
             })
             .unwrap_or_default();
-        Self { fields, steps }
+        Self {
+            fields,
+            stage,
+            steps,
+        }
+    }
+
+    /// A counter of the stage line (`group` only names it in the message).
+    fn get_in(&self, group: &str, key: &str) -> f64 {
+        self.stage
+            .iter()
+            .find(|(k, _)| k == key)
+            .map(|(_, v)| *v)
+            .unwrap_or_else(|| panic!("vsc-emu printed no {group} {key:?}"))
     }
 
     fn get(&self, key: &str) -> f64 {
@@ -479,6 +505,90 @@ fn candump_log_decodes_to_what_the_daemon_recorded() {
     );
 }
 
+/// Seconds per daemon tick: the sampling period (full topology) or the
+/// outer period, `voltage_divider` sampling periods (split).
+fn tick_s(s: &vscd::config::Settings) -> f64 {
+    let c = &s.file.rig.controller;
+    match s.file.rig.topology {
+        vsc_config::Topology::Full => 1.0 / c.f_sample_hz,
+        vsc_config::Topology::Split => f64::from(c.voltage_divider) / c.f_sample_hz,
+    }
+}
+
+/// The split topology's lockstep run over the real CAN pair.
+#[test]
+#[ignore = "reads the files of a rig run; cargo xtask vcan runs it"]
+fn split_lockstep_run_holds_400_v() {
+    let j = summary();
+    let s = settings();
+    assert_eq!(s.file.rig.topology, vsc_config::Topology::Split, "topology");
+    assert_eq!(s.file.bus.bitrate, 1_000_000, "bus.bitrate of the run");
+    let dt = tick_s(&s);
+    let emu = EmuOut::read();
+    let rows = rows();
+    let reports = emu.get_in("stage", "reports") as usize;
+    println!(
+        "split lockstep at {} Hz outer ({} Hz stage): vsc-emu {} periods, {} reports, {} references ok, \
+         {:.2} s wall; vscd {} ticks; deviation at connect {}, at disconnect {}; mean v_o {}",
+        1.0 / dt,
+        s.file.rig.controller.f_sample_hz,
+        emu.get("periods"),
+        reports,
+        emu.get_in("stage", "ok"),
+        emu.get("wall"),
+        rows.len(),
+        j["connect"]["deviation_v"],
+        j["disconnect"]["deviation_v"],
+        j["vo_mean_v"]
+    );
+    assert_eq!(rows.len(), reports, "vscd must tick once per StageReport");
+    for (i, r) in rows.iter().enumerate() {
+        assert_eq!(r.seq, i as u64, "record row {i}: the daemon missed reports");
+    }
+    assert_eq!(
+        emu.get_in("stage", "ok") as usize,
+        reports,
+        "every report answered"
+    );
+    for key in ["bad", "stale", "expiries", "trips"] {
+        assert_eq!(emu.get_in("stage", key), 0.0, "vsc-emu stage {key}");
+    }
+    assert_eq!(emu.get("overruns"), 0.0, "vsc-emu overruns");
+    assert_eq!(emu.get("commands"), 2.0, "connect + disconnect applied");
+    for key in [
+        "samples_lost",
+        "stale_samples",
+        "records_dropped",
+        "bus_errors",
+        "e2e_errors",
+    ] {
+        assert_eq!(num(&j, &[key]), 0.0, "summary {key}");
+    }
+    assert_eq!(j["faults"], serde_json::json!([]), "faults seen");
+    let in_process = in_process_reference(&s, rows.len() as f64 * dt);
+    match first_difference(&rows, &in_process, "the in-process split run") {
+        None => println!(
+            "determinism: all {} ticks identical to the in-process vscd --emulate --lockstep split run",
+            rows.len()
+        ),
+        Some(i) => println!(
+            "in-process vscd --emulate --lockstep (split) differs from tick {i}: {:?} vs {:?}",
+            rows[i], in_process[i]
+        ),
+    }
+    let (mean, lo, hi, n) = vo_after_startup(&rows, dt);
+    println!("v_o from 0.5 s: mean {mean:.2} V over {n} ticks, range {lo:.2} .. {hi:.2} V");
+    assert!(
+        n as f64 * dt >= 0.6,
+        "{n} ticks after 0.5 s: the run is too short"
+    );
+    let vo_ref = s.file.rig.controller.vo_ref_v;
+    assert!(
+        (mean - vo_ref).abs() <= 0.02 * vo_ref,
+        "mean v_o {mean:.2} V outside {vo_ref} +- 2 %"
+    );
+}
+
 /// Mean v_o from 0.5 s on (after the 325 V -> 400 V start-up) and the range.
 fn vo_after_startup(rows: &[Row], dt: f64) -> (f64, f64, f64, usize) {
     let held: Vec<f64> = rows
@@ -572,7 +682,7 @@ fn lockstep_2khz_run_holds_400_v() {
 fn realtime_run_holds_400_v() {
     let j = summary();
     let s = settings();
-    let dt = 1.0 / s.file.rig.controller.f_sample_hz;
+    let dt = tick_s(&s);
     let emu = EmuOut::read();
     let rows = rows();
     let vo_ref = s.file.rig.controller.vo_ref_v;

@@ -472,8 +472,11 @@ pub fn smoke_tests(opts: &VmOptions) -> Result<Vec<GuestTest>> {
             .into_iter()
             .filter(|t| t.name != REALTIME_TEST),
     );
-    tests.push(can_pair_rig_test(opts, checks, &emu, &vscd, false)?);
-    tests.push(can_pair_rig_test(opts, checks, &emu, &vscd, true)?);
+    tests.extend(
+        pair_rig_tests(opts, checks, &emu, &vscd)?
+            .into_iter()
+            .filter(|t| t.name != SPLIT_PAIR_REALTIME_TEST),
+    );
     Ok(tests)
 }
 
@@ -501,11 +504,16 @@ pub fn realtime_tests(opts: &VmOptions) -> Result<Vec<GuestTest>> {
         .with_context(|| format!("vsc-vcan-tests has no {RIG_CHECKS} test"))?;
     let emu = build_binary(opts, "vsc-emu", "vsc-emu")?;
     let vscd = build_binary(opts, "vscd", "vscd")?;
-    let tests: Vec<GuestTest> = rig_tests(opts, checks, &emu, &vscd)
+    let mut tests: Vec<GuestTest> = rig_tests(opts, checks, &emu, &vscd)
         .into_iter()
         .filter(|t| t.name == REALTIME_TEST)
         .collect();
     ensure!(tests.len() == 1, "the rig tests have no {REALTIME_TEST}");
+    tests.extend(
+        pair_rig_tests(opts, checks, &emu, &vscd)?
+            .into_iter()
+            .filter(|t| t.name == SPLIT_PAIR_REALTIME_TEST),
+    );
     Ok(tests)
 }
 
@@ -697,44 +705,170 @@ pub const CAN_PAIR_RIG_TEST: &str = "rig_can_pair_lockstep";
 /// Name of its twin on vcan (the same configuration, both processes on vcan0).
 pub const VCAN_2KHZ_RIG_TEST: &str = "rig_lockstep_2khz";
 
-/// The lockstep two-process rig run over the real CAN pair: `vscd` on the
-/// first controller, `vsc-emu` on the second, one emulated bus between them
-/// (SJA1000s, the kernel's sja1000 driver), `bus.bitrate = 1000000`.
+/// Name of the split-topology lockstep run over the real CAN pair.
+pub const SPLIT_PAIR_RIG_TEST: &str = "rig_split_can_pair_lockstep";
+
+/// Name of the split-topology realtime run over the real CAN pair (with
+/// [`REALTIME_TEST`] in `cargo xtask vcan-realtime`, not in the smoke list).
+pub const SPLIT_PAIR_REALTIME_TEST: &str = "rig_split_can_pair_realtime";
+
+/// Split topology over classic 1 Mbit/s: the stage's 20 kHz divided by 10,
+/// a 2 kHz outer rate (StageReport + Reference each outer period fit the
+/// 80 % budget; 4 kHz does not).
+const SPLIT_DIVIDER: i64 = 10;
+
+/// One two-process rig run of [`pair_rig_test`].
+struct RigSpec {
+    /// Test name (and its directory under `$VSC_RUN_DIR`).
+    name: &'static str,
+    /// vscd on the pair's first controller and vsc-emu on the second, or
+    /// both on `$VSC_VCAN_IF`.
+    on_pair: bool,
+    /// The configuration, whole.
+    config: String,
+    /// Lockstep (`vscd --timing sample --stage-sequence`, `vsc-emu --clock
+    /// lockstep --sequence`, [`LOCKSTEP_END_S`]) or realtime (`--timing
+    /// timer`, `--clock realtime`, 3 s, no load steps).
+    lockstep: bool,
+    /// Extra `vsc-emu` arguments.
+    emu_args: &'static str,
+    /// The ignored checker of `rig_checks` that judges the run.
+    checker: &'static str,
+    /// A run whose record this one must equal (`VSC_CHECK_TWIN_RECORD`).
+    twin: Option<&'static str>,
+}
+
+/// The two-process rig runs over the real CAN pair (and the vcan twin of
+/// the first), each `vscd` on the first controller and `vsc-emu` on the
+/// second, one emulated bus between them (SJA1000s, the kernel's sja1000
+/// driver), `bus.bitrate = 1000000`:
 ///
-/// The configuration is `config/vcan_realtime.toml` (design example 2's
-/// controllers at 2 kHz sampling: 20 kHz needs 40 000 frames/s, which a
-/// classic 1 Mbit/s bus cannot carry, and vscd refuses it over the bus-load
-/// budget, at most 2863 Hz) made a lockstep run as the vcan rig runs are:
-/// `[rt]` unprioritised and sample-paced, the shortened paper sequence
-/// (connect 0.5 s, disconnect 1.0 s, end 1.2 s), a 5 s CAN timeout. Checker
-/// `lockstep_2khz_run_holds_400_v`: the lockstep figures of the vcan runs
-/// (one tick per sample, nothing lost or rejected, the steps where the
-/// emulator applied them) and the 2 kHz configuration's own (mean v_o within
-/// 400 V +- 2 % from 0.5 s); over the pair also the record bit-identical to
-/// the twin's on vcan (which runs first). The in-process `vscd --emulate
-/// --lockstep` run is compared and printed, not asserted: at this 2 kHz /
-/// f_sw 1 kHz configuration the two-process run leaves it where the PWM
-/// comes on, on vcan as on the pair.
-///
-/// With `on_pair` false, the twin on vcan: both processes on `$VSC_VCAN_IF`
-/// (same file, same checker), so the two can be compared figure by figure.
-pub fn can_pair_rig_test(
+/// - `rig_lockstep_2khz` (vcan0) and `rig_can_pair_lockstep`: the full
+///   topology on `config/vcan_realtime.toml` (design example 2's
+///   controllers at 2 kHz sampling: 20 kHz needs 40 000 frames/s, which a
+///   classic 1 Mbit/s bus cannot carry, and vscd refuses it over the
+///   bus-load budget, at most 2863 Hz) made a lockstep run as the vcan rig
+///   runs are: `[rt]` unprioritised and sample-paced, the shortened paper
+///   sequence (connect 0.5 s, disconnect 1.0 s, end 1.2 s), a 5 s CAN
+///   timeout. Checker `lockstep_2khz_run_holds_400_v`: the lockstep figures
+///   of the vcan runs (one tick per sample, nothing lost or rejected, the
+///   steps where the emulator applied them) and the 2 kHz configuration's
+///   own (mean v_o within 400 V +- 2 % from 0.5 s); over the pair also the
+///   record bit-identical to the twin's on vcan (which runs first). The
+///   in-process `vscd --emulate --lockstep` run is compared and printed, not
+///   asserted: at this 2 kHz / f_sw 1 kHz configuration the two-process run
+///   leaves it where the PWM comes on, on vcan as on the pair;
+/// - `rig_split_can_pair_lockstep`: the split topology (`control.topology =
+///   "split"`: the stage runs PLL, current loop and PWM at 20 kHz, vscd the
+///   DC-bus loop at 20 kHz / 10 = 2 kHz over StageReport and Reference) on
+///   `config/example2.toml`, lockstep, the same sequence; checker
+///   `split_lockstep_run_holds_400_v`;
+/// - `rig_split_can_pair_realtime` (`cargo xtask vcan-realtime` only, as
+///   `rig_realtime`): the same configuration with `vscd --timing timer` and
+///   `vsc-emu --clock realtime` for 3 s without load steps; checker
+///   `realtime_run_holds_400_v`.
+pub fn pair_rig_tests(
     opts: &VmOptions,
     checks: &TestBinary,
     emu: &Path,
     vscd: &Path,
-    on_pair: bool,
-) -> Result<GuestTest> {
-    let config = can_pair_config(&opts.root.join("config/vcan_realtime.toml"))?;
-    let (name, pick) = if on_pair {
+) -> Result<Vec<GuestTest>> {
+    let realtime_2khz = opts.root.join("config/vcan_realtime.toml");
+    let example2 = opts.root.join("config/example2.toml");
+    let full = rig_config(&realtime_2khz, &lockstep_sets("can-pair-lockstep"))?;
+    let split = |lockstep: bool| -> Result<String> {
+        let mut sets = if lockstep {
+            lockstep_sets("can-pair-split-lockstep")
+        } else {
+            realtime_sets("can-pair-split-realtime")
+        };
+        sets.extend(split_sets());
+        rig_config(&example2, &sets)
+    };
+    let specs = [
+        RigSpec {
+            name: VCAN_2KHZ_RIG_TEST,
+            on_pair: false,
+            config: full.clone(),
+            lockstep: true,
+            emu_args: "",
+            checker: "lockstep_2khz_run_holds_400_v",
+            twin: None,
+        },
+        RigSpec {
+            name: CAN_PAIR_RIG_TEST,
+            on_pair: true,
+            config: full,
+            lockstep: true,
+            emu_args: "",
+            checker: "lockstep_2khz_run_holds_400_v",
+            twin: Some(VCAN_2KHZ_RIG_TEST),
+        },
+        RigSpec {
+            name: SPLIT_PAIR_RIG_TEST,
+            on_pair: true,
+            config: split(true)?,
+            lockstep: true,
+            emu_args: "--topology split",
+            checker: "split_lockstep_run_holds_400_v",
+            twin: None,
+        },
+        RigSpec {
+            name: SPLIT_PAIR_REALTIME_TEST,
+            on_pair: true,
+            config: split(false)?,
+            lockstep: false,
+            emu_args: "--topology split",
+            checker: "realtime_run_holds_400_v",
+            twin: None,
+        },
+    ];
+    Ok(specs
+        .into_iter()
+        .map(|spec| pair_rig_test(checks, emu, vscd, spec))
+        .collect())
+}
+
+/// One [`RigSpec`] as a shell snippet (see [`pair_rig_tests`]).
+fn pair_rig_test(checks: &TestBinary, emu: &Path, vscd: &Path, spec: RigSpec) -> GuestTest {
+    let RigSpec {
+        name,
+        on_pair,
+        config,
+        lockstep,
+        emu_args,
+        checker,
+        twin,
+    } = spec;
+    let pick = if on_pair {
+        r#"ifa=${VSC_CAN_PAIR%,*} ifb=${VSC_CAN_PAIR#*,}
+[ -n "$ifa" ] && [ -n "$ifb" ] && [ "$ifa" != "$ifb" ] || fail "VSC_CAN_PAIR=$VSC_CAN_PAIR is not a pair""#
+    } else {
+        r#"ifa=$VSC_VCAN_IF ifb=$VSC_VCAN_IF"#
+    };
+    let (mode, clock) = if lockstep {
         (
-            CAN_PAIR_RIG_TEST,
-            r#"ifa=${VSC_CAN_PAIR%,*} ifb=${VSC_CAN_PAIR#*,}
-[ -n "$ifa" ] && [ -n "$ifb" ] && [ "$ifa" != "$ifb" ] || fail "VSC_CAN_PAIR=$VSC_CAN_PAIR is not a pair""#,
+            "lockstep",
+            format!(
+                "--clock lockstep --sequence --duration-s {LOCKSTEP_END_S:?} --pwm-timeout-ms 5000"
+            ),
         )
     } else {
-        (VCAN_2KHZ_RIG_TEST, r#"ifa=$VSC_VCAN_IF ifb=$VSC_VCAN_IF"#)
+        // As rig_realtime: a 20 ms watchdog (the hypervisor stalls the guest
+        // for up to ~15 ms), no load steps, the stage just below the daemon.
+        (
+            "realtime",
+            "--clock realtime --duration-s 3.0 --pwm-timeout-ms 20".to_owned(),
+        )
     };
+    let check_state = if on_pair {
+        r#"[ "$(grep -c 'can state ERROR-ACTIVE' "$d/link-after.txt")" -eq 2 ] || fail "a controller left ERROR-ACTIVE""#
+    } else {
+        ""
+    };
+    let twin = twin
+        .map(|t| format!(r#"export VSC_CHECK_TWIN_RECORD="$VSC_RUN_DIR/{t}/record.csv""#))
+        .unwrap_or_default();
     let script = format!(
         r#"d="$VSC_RUN_DIR/{name}"
 mkdir -p "$d"
@@ -748,7 +882,9 @@ ip -details -statistics link show dev "$ifa" >"$d/link-before.txt" || fail "no $
 ip -details -statistics link show dev "$ifb" >>"$d/link-before.txt" || fail "no $ifb"
 {start_vscd}
 t0=$(date +%s%N)
-{emu} --interface "$ifb" --clock lockstep --config "$cfg" --sequence 	--duration-s {LOCKSTEP_END_S:?} --base {DEFAULT_BASE} --pwm-timeout-ms 5000 >"$d/emu.out" 2>&1 &
+rt=
+[ {lockstep} = false ] && chrt -f 1 true 2>/dev/null && rt="chrt -f 70"
+$rt {emu} --interface "$ifb" --config "$cfg" {emu_args} {clock} --base {DEFAULT_BASE} >"$d/emu.out" 2>&1 &
 epid=$!
 emu_rc=0
 wait $epid || emu_rc=$?
@@ -757,61 +893,99 @@ t1=$(date +%s%N)
 ip -details -statistics link show dev "$ifa" >"$d/link-after.txt"
 ip -details -statistics link show dev "$ifb" >>"$d/link-after.txt"
 cat "$d/emu.out" "$d/vscd.out" "$d/link-after.txt"
-echo "two-process lockstep run over $ifa/$ifb: $(( (t1 - t0) / 1000000 )) ms wall; vsc-emu exit $emu_rc, vscd exit $vrc"
+echo "two-process {mode} run over $ifa/$ifb: $(( (t1 - t0) / 1000000 )) ms wall; vsc-emu exit $emu_rc, vscd exit $vrc"
 [ $emu_rc -eq 0 ] && [ $vrc -eq 0 ] || fail "vsc-emu or vscd failed"
 {check_state}
+{twin}
 {run_check}"#,
-        check_state = if on_pair {
-            r#"[ "$(grep -c 'can state ERROR-ACTIVE' "$d/link-after.txt")" -eq 2 ] || fail "a controller left ERROR-ACTIVE"
-export VSC_CHECK_TWIN_RECORD="$VSC_RUN_DIR/rig_lockstep_2khz/record.csv""#
-        } else {
-            ""
-        },
         prelude = RIG_PRELUDE,
-        start_vscd = start_vscd_on(vscd, "\"$ifa\"", "sample", true),
+        start_vscd = start_vscd_on(
+            vscd,
+            "\"$ifa\"",
+            if lockstep { "sample" } else { "timer" },
+            lockstep
+        ),
         stop_vscd = STOP_VSCD,
         emu = sh_quote(emu.as_os_str()),
-        run_check = run_check(checks, "lockstep_2khz_run_holds_400_v"),
+        run_check = run_check(checks, checker),
     );
     let t = rig_test(name, script, checks);
-    Ok(if on_pair { t.on_can_pair() } else { t })
+    if on_pair { t.on_can_pair() } else { t }
 }
 
-/// `base` (a vscd configuration) made a lockstep rig run on a 1 Mbit/s bus:
-/// the keys [`can_pair_rig_test`] lists are set, everything else is kept.
-fn can_pair_config(base: &Path) -> Result<String> {
+/// A `(table, key, value)` to set in a configuration.
+type Set = (&'static str, &'static str, toml::Value);
+
+/// The keys that make a configuration a lockstep rig run on the 1 Mbit/s
+/// pair, as the vcan rig runs are: the shortened paper sequence, `[rt]`
+/// unprioritised and sample-paced, a CAN timeout no TCG stall reaches.
+fn lockstep_sets(rig_id: &'static str) -> Vec<Set> {
+    use toml::Value::{Boolean, Float, Integer, String as Str};
+    vec![
+        ("daemon", "rig_id", Str(rig_id.into())),
+        ("daemon", "vo_init_v", Float(325.27)),
+        ("daemon", "load_ohm", Float(166.67)),
+        ("daemon", "connect_s", Float(LOCKSTEP_CONNECT_S)),
+        ("daemon", "disconnect_s", Float(LOCKSTEP_DISCONNECT_S)),
+        ("daemon", "status_hz", Float(0.0)),
+        ("rt", "priority", Integer(0)),
+        ("rt", "mlockall", Boolean(false)),
+        ("rt", "timing", Str("sample".into())),
+        ("rt", "overrun_limit", Integer(0)),
+        ("bus", "interface", Str(CAN_PAIR[0].into())),
+        ("bus", "bitrate", Integer(i64::from(CAN_PAIR_BITRATE))),
+        ("bus", "base_id", Integer(0x100)),
+        // 5 s at 20 kHz: a TCG stall must not fault a lockstep run.
+        ("bus", "can_timeout_periods", Integer(100_000)),
+    ]
+}
+
+/// The keys of a realtime rig run on the 1 Mbit/s pair, as
+/// `config/vcan_realtime.toml` has them: SCHED_FIFO 80, timer-paced, no
+/// load steps (the stage runs without `--sequence`), a 2 s CAN timeout.
+fn realtime_sets(rig_id: &'static str) -> Vec<Set> {
+    use toml::Value::{Boolean, Float, Integer, String as Str};
+    vec![
+        ("daemon", "rig_id", Str(rig_id.into())),
+        ("daemon", "vo_init_v", Float(325.27)),
+        ("daemon", "load_ohm", Float(166.67)),
+        ("daemon", "status_hz", Float(0.0)),
+        ("rt", "priority", Integer(80)),
+        ("rt", "mlockall", Boolean(true)),
+        ("rt", "timing", Str("timer".into())),
+        ("rt", "overrun_limit", Integer(0)),
+        ("bus", "interface", Str(CAN_PAIR[0].into())),
+        ("bus", "bitrate", Integer(i64::from(CAN_PAIR_BITRATE))),
+        ("bus", "base_id", Integer(0x100)),
+        ("bus", "can_timeout_periods", Integer(40_000)),
+    ]
+}
+
+/// The split topology at a 2 kHz outer rate ([`SPLIT_DIVIDER`]).
+fn split_sets() -> Vec<Set> {
+    use toml::Value::{Integer, String as Str};
+    vec![
+        ("control", "topology", Str("split".into())),
+        ("control", "voltage_divider", Integer(SPLIT_DIVIDER)),
+    ]
+}
+
+/// `base` (a vscd configuration) with `sets` applied (tables created as
+/// needed; vscd rejects a misspelt key, so a wrong one fails the run).
+fn rig_config(base: &Path, sets: &[Set]) -> Result<String> {
     let text = fs::read_to_string(base).with_context(|| format!("reading {}", base.display()))?;
     let mut t: toml::Table =
         toml::from_str(&text).with_context(|| format!("parsing {}", base.display()))?;
-    let mut put = |table: &str, key: &str, v: toml::Value| -> Result<()> {
+    for (table, key, v) in sets {
         let tab = t
-            .get_mut(table)
-            .and_then(|x| x.as_table_mut())
-            .with_context(|| format!("{} has no [{table}]", base.display()))?;
-        ensure!(
-            tab.contains_key(key),
-            "{} has no {table}.{key} to override",
-            base.display()
-        );
-        tab.insert(key.to_owned(), v);
-        Ok(())
-    };
-    use toml::Value::{Boolean, Float, Integer, String as Str};
-    put("daemon", "rig_id", Str("can-pair-lockstep".into()))?;
-    put("daemon", "connect_s", Float(LOCKSTEP_CONNECT_S))?;
-    put("daemon", "disconnect_s", Float(LOCKSTEP_DISCONNECT_S))?;
-    put("daemon", "status_hz", Float(0.0))?;
-    put("rt", "priority", Integer(0))?;
-    put("rt", "mlockall", Boolean(false))?;
-    put("rt", "timing", Str("sample".into()))?;
-    put("rt", "overrun_limit", Integer(0))?;
-    put("bus", "interface", Str(CAN_PAIR[0].into()))?;
-    put("bus", "bitrate", Integer(i64::from(CAN_PAIR_BITRATE)))?;
-    put("bus", "base_id", Integer(0x100))?;
-    // 5 s at 2 kHz: a TCG stall must not fault a lockstep run.
-    put("bus", "can_timeout_periods", Integer(10_000))?;
+            .entry(*table)
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            .as_table_mut()
+            .with_context(|| format!("{} has a {table} that is not a table", base.display()))?;
+        tab.insert((*key).to_owned(), v.clone());
+    }
     Ok(format!(
-        "# {} made a lockstep run over the real CAN pair (tools/xtask/src/vm.rs, can_pair_config)\n{}",
+        "# {} made a rig run (tools/xtask/src/vm.rs, rig_config)\n{}",
         base.display(),
         toml::to_string(&t).context("writing the configuration")?
     ))
@@ -1392,9 +1566,10 @@ mod tests {
     }
 
     #[test]
-    fn can_pair_config_is_the_2khz_file_made_a_1_mbit_lockstep_run() {
+    fn rig_configs_are_the_files_with_the_run_keys_set() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-        let text = can_pair_config(&root.join("config/vcan_realtime.toml")).expect("config");
+        let text = rig_config(&root.join("config/vcan_realtime.toml"), &lockstep_sets("t"))
+            .expect("config");
         let t: toml::Table = toml::from_str(&text).expect("TOML");
         let get = |a: &str, b: &str| t[a][b].clone();
         assert_eq!(get("bus", "bitrate").as_integer(), Some(1_000_000));
@@ -1405,13 +1580,16 @@ mod tests {
         // Everything else as in the file: 2 kHz, within 1 Mbit/s's 2863 Hz.
         assert_eq!(get("control", "f_sample_hz").as_float(), Some(2000.0));
         assert_eq!(get("plant", "f_sw_hz").as_float(), Some(1000.0));
-        let dir = std::env::temp_dir().join(format!("xtask-cfg-{}", std::process::id()));
-        fs::create_dir_all(&dir).expect("temp dir");
-        let f = dir.join("no_rt.toml");
-        fs::write(&f, "[daemon]\nrig_id = \"x\"\n").expect("write");
-        let e = can_pair_config(&f).expect_err("no [rt]");
-        assert!(e.to_string().contains("connect_s"), "{e}");
-        let _ = fs::remove_dir_all(&dir);
+        // example2.toml has no [daemon], [rt], [bus]: they are created.
+        let mut sets = realtime_sets("s");
+        sets.extend(split_sets());
+        let text = rig_config(&root.join("config/example2.toml"), &sets).expect("config");
+        let t: toml::Table = toml::from_str(&text).expect("TOML");
+        assert_eq!(t["control"]["topology"].as_str(), Some("split"));
+        assert_eq!(t["control"]["voltage_divider"].as_integer(), Some(10));
+        assert_eq!(t["control"]["f_sample_hz"].as_float(), Some(20000.0));
+        assert_eq!(t["rt"]["timing"].as_str(), Some("timer"));
+        assert_eq!(t["daemon"]["rig_id"].as_str(), Some("s"));
     }
 
     #[test]
