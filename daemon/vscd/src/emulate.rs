@@ -17,14 +17,30 @@
 //! are stretched to seconds and overruns never fault. In realtime they are
 //! at least 100 ms: both ends share one process, and a stall of it (this
 //! shared box has 10-16 ms ones) is not a lost bus; both faults latch.
+//!
+//! With `bus.bitrate > 0` the two ends are joined by a modelled CAN wire of
+//! that bit rate (`LoopbackBus::pair_timed`, worst-case stuffing, CAN FD
+//! data phase with `bus.fd_data_bitrate`): frames take their time on the
+//! wire, one at a time, lowest id first, and queue behind each other. The
+//! model runs on the wall clock. In realtime the stage's periods do too,
+//! so the run sees the bus's latency and backlog as a rig would. In
+//! lockstep the stage waits for each answer whatever it costs: the plant
+//! sees no latency, the control result is that of the virtual bus, and
+//! only the wall time per period grows (at least a Samples and a Duty
+//! frame time, 270 us at 1 Mbit/s). A bit rate of 0 (vcan) keeps the plain
+//! loopback, unchanged.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
 
-use vsc_bus::{BusError, LoopbackBus};
+use vsc_bus::{BusError, LoopbackBus, LoopbackStats};
+use vsc_config::Topology;
 use vsc_config::daemon::Timing;
 use vsc_emu::{EmuClock, EmuConfig, EmuStats, Emulator};
 use vsc_plant::Load;
+use vsc_proto::MsgKind;
+use vsc_proto::{Bitrate, Stuffing};
+use vsc_stage::StageParams;
 
 pub use vsc_emu::sequence::{SeqEvent, Sequencer, StageSide, acting_sample, paper_sequence};
 
@@ -55,6 +71,9 @@ pub struct EmulateReport {
     pub run: RunReport,
     /// The emulator's counters.
     pub emu: EmuStats,
+    /// The stage's end of the in-process bus (on a modelled wire: its
+    /// queueing, see [`LoopbackStats`]).
+    pub stage_bus: LoopbackStats,
 }
 
 /// Runs the daemon against the emulator; `signals` are the process's signal flags.
@@ -80,7 +99,15 @@ pub fn run(
         pwm_timeout_ns = REALTIME_MIN_TIMEOUT_NS;
         timeout_override = Some(REALTIME_MIN_TIMEOUT_NS);
     }
-    let dt = 1.0 / f.rig.controller.f_sample_hz;
+    // The sequencer's time axis is the daemon's tick input: a Samples frame
+    // per sampling period (full), a StageReport per outer period (split).
+    let split = f.rig.topology == Topology::Split;
+    let divider = f.rig.controller.voltage_divider;
+    let dt = if split {
+        f64::from(divider) / f.rig.controller.f_sample_hz
+    } else {
+        1.0 / f.rig.controller.f_sample_hz
+    };
     let duration = f.daemon.emulate_duration_s();
     let events = paper_sequence(f.daemon.load_ohm, f.daemon.connect_s, f.daemon.disconnect_s);
     let connects: Vec<bool> = events.iter().map(|e| e.command.load_connect).collect();
@@ -88,7 +115,10 @@ pub fn run(
     let seq = Sequencer::new(events, dt, duration, Arc::clone(&stop));
     let applied = seq.applied();
 
-    let (daemon_end, stage_end) = LoopbackBus::pair(LOOPBACK_CAPACITY);
+    let (daemon_end, stage_end) = match settings.bitrate {
+        Bitrate::Virtual => LoopbackBus::pair(LOOPBACK_CAPACITY),
+        bitrate => LoopbackBus::pair_timed(LOOPBACK_CAPACITY, bitrate, Stuffing::WorstCase),
+    };
     let emu_cfg = EmuConfig {
         plant: f.rig.plant,
         vo0_v: f.daemon.vo_init_v,
@@ -101,7 +131,19 @@ pub fn run(
         },
         pwm_timeout_ns: pwm_timeout_ns.max(1),
         status_period_ns: 10_000_000,
-        topology: vsc_emu::Topology::Full,
+        topology: if split {
+            // The emulated stage's reference watchdog is the PWM watchdog
+            // of the full topology (stretched the same way in lockstep and
+            // on this shared machine).
+            let mut p = StageParams::new(f.rig.controller.inner(), divider);
+            let ticks = (pwm_timeout_ns as f64 * 1e-9 * f.rig.controller.f_sample_hz).round();
+            p.ref_timeout_ticks = ticks.clamp(1.0, f64::from(u32::MAX)) as u32;
+            p.i_trip_a = f.protect.i_max_a;
+            p.base = settings.base;
+            vsc_emu::Topology::Split(p)
+        } else {
+            vsc_emu::Topology::Full
+        },
     };
     let mut emulator = Emulator::new(&emu_cfg).map_err(SessionError::Emulator)?;
     let emu_stop = Arc::new(AtomicBool::new(false));
@@ -120,9 +162,14 @@ pub fn run(
         .name("vsc-emu".into())
         .spawn(move || {
             let _ = crate::rt::setup(&stage_rt);
-            let mut side = StageSide::new(stage_end, base, seq);
+            let side = StageSide::new(stage_end, base, seq);
+            let mut side = if split {
+                side.counting(MsgKind::StageReport)
+            } else {
+                side
+            };
             let r = emulator.run(&mut side, &emu_stop2);
-            (r, emulator.stats())
+            (r, emulator.stats(), side.into_inner().stats())
         })
         .map_err(|e| SessionError::Thread(e.to_string()))?;
 
@@ -136,7 +183,7 @@ pub fn run(
         seq_now as f64 * dt
     });
     emu_stop.store(true, Relaxed);
-    let (emu_result, emu_stats) = emu_thread
+    let (emu_result, emu_stats, stage_bus) = emu_thread
         .join()
         .map_err(|_| SessionError::Thread("the emulator thread panicked".into()))?;
     let mut run = result?;
@@ -159,5 +206,6 @@ pub fn run(
     Ok(EmulateReport {
         run,
         emu: emu_stats,
+        stage_bus,
     })
 }
