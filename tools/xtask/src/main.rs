@@ -6,9 +6,10 @@
 //!   otherwise in a throwaway microVM the harness provisions itself; see
 //!   [`vm`]). `.ci/run` calls exactly this;
 //! - `cargo xtask vcan [TEST...]`: only the vcan tests (or only those named);
-//! - `cargo xtask vcan-realtime`: the realtime rig run (timer-mode daemon
-//!   against the free-running stage), kept out of `test` because under TCG it
-//!   fails by chance (see [`vm::realtime_tests`]);
+//! - `cargo xtask vcan-realtime`: the realtime rig runs (timer-mode daemon
+//!   against the free-running stage; full topology on vcan0, split over the
+//!   real CAN pair), kept out of `test` because under TCG they can fail by
+//!   chance (see [`vm::realtime_tests`]);
 //! - `cargo xtask vcan-sh SNIPPET`: run a shell snippet on vcan (dev aid);
 //! - `cargo xtask vcan-provision`: install/fetch what the microVM needs;
 //! - `cargo xtask bench`: the benchmarks whose figures the README quotes;

@@ -486,7 +486,8 @@ pub const CAN_PAIR_TESTS: &str = "can_pair";
 /// Name of the realtime rig run, which [`smoke_tests`] leaves out.
 pub const REALTIME_TEST: &str = "rig_realtime";
 
-/// Only the realtime rig run (`cargo xtask vcan-realtime`). Not part of
+/// Only the realtime rig runs (`cargo xtask vcan-realtime`): `rig_realtime`
+/// and the split topology's over the real CAN pair. Not part of
 /// [`smoke_tests`] (so not of `cargo xtask test` and CI): under TCG the
 /// daemon's sample -> duty response (0.3-1.9 ms mean, tens of ms at p99) is
 /// of the order of the 0.5 ms period, so in timer mode against the
