@@ -345,11 +345,13 @@ fn every_frame_kind_crosses_both_ways_exactly_once() {
 
 /// Without flow control the sender outruns the receiving controller (QEMU
 /// delivers at once, no bit time, into a 64-byte RX FIFO): frames are lost
-/// as RX overruns, 80 of 414 in the first run seen. What must hold, and
-/// does: the frames that arrive are the sent ones in order, none corrupt
-/// or repeated, every one was transmitted, and a loss is never silent:
-/// the receiver reports the overrun (an error frame with
-/// CAN_ERR_CRTL_RX_OVERFLOW, rx_over_errors counted).
+/// as RX overruns (of 1000: 97-966 lost by the controller, as the two
+/// vCPUs are scheduled). What must hold, and does: the frames that arrive
+/// are the sent ones in order, none corrupt or repeated, every one was
+/// transmitted, and a loss by the controller is never silent: it reports
+/// the overrun (an error frame with CAN_ERR_CRTL_RX_OVERFLOW, rx_over_errors
+/// counted). The reading socket's queue may drop more when the reader
+/// falls behind (seen: 949 taken by the controller, 381 read).
 #[test]
 fn an_unpaced_burst_is_lost_only_as_reported_rx_overruns() {
     let (a, b) = pair();
@@ -368,8 +370,8 @@ fn an_unpaced_burst_is_lost_only_as_reported_rx_overruns() {
     let overflow_frames = rx_overflows(&t.error_frames);
     let line = format!(
         "unpaced burst of {N} extended 8-byte frames {a} -> {b}: {} received in {:.1} ms ({:.0} frames/s), \
-         {lost} lost; {b} reported {overflow_frames} RX-overflow error frames, rx_over_errors +{rx_over}; \
-         sender waited {} x 1 ms for its queue\n",
+         {lost} lost; {b} took {rx_got} (rx_packets), reported {overflow_frames} RX-overflow error \
+         frames, rx_over_errors +{rx_over}; sender waited {} x 1 ms for its queue\n",
         t.got.len(),
         t.elapsed.as_secs_f64() * 1e3,
         t.got.len() as f64 / t.elapsed.as_secs_f64(),
@@ -379,7 +381,14 @@ fn an_unpaced_burst_is_lost_only_as_reported_rx_overruns() {
     let path = record_path("overrun.txt");
     std::fs::write(&path, &line).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     assert_eq!(tx_sent, u64::from(N), "{a} transmitted every frame");
-    assert_eq!(rx_got, t.got.len() as u64, "{b} rx_packets = frames read");
+    // The socket's own queue may drop too when the reader falls behind
+    // (seen: 949 taken by the controller, 381 read): the controller's
+    // count is what the overrun accounting below is about.
+    assert!(
+        rx_got >= t.got.len() as u64,
+        "{b} rx_packets {rx_got} < {} frames read",
+        t.got.len()
+    );
     // In order, none repeated or corrupted: a subsequence of what was sent.
     let mut next = frames.iter();
     for (k, g) in t.got.iter().enumerate() {
@@ -394,10 +403,11 @@ fn an_unpaced_burst_is_lost_only_as_reported_rx_overruns() {
         "error frames other than RX overflow: {:?}",
         t.error_frames
     );
-    if lost > 0 {
+    if rx_got < u64::from(N) {
         assert!(
             overflow_frames > 0 && rx_over > 0,
-            "{lost} frames lost without an RX overrun reported"
+            "{} frames lost by {b} without an RX overrun reported",
+            u64::from(N) - rx_got
         );
     }
     for (iface, l) in [(&a, &t1), (&b, &r1)] {
