@@ -115,6 +115,10 @@ fn a_hub_panic_ends_the_run_through_the_pwm_off_hold_and_the_shutdown_status() {
     let stage = std::thread::spawn(move || {
         let mut side = StageSide::new(tap, base, seq);
         let _ = emulator.run(&mut side, &emu_stop2);
+        // The emulator ends on its first failed send once the daemon's end
+        // is gone; what the daemon sent last may still be queued for it.
+        let mut tap = side.into_inner();
+        while let Ok(Some(_)) = tap.try_recv() {}
     });
 
     let mut hub = session::hub_config(&settings);
@@ -186,7 +190,10 @@ fn a_hub_panic_ends_the_run_through_the_pwm_off_hold_and_the_shutdown_status() {
             state: DaemonState::Shutdown,
             ..
         }) => {}
-        other => panic!("the last frame is not the shutdown status: {other:?}"),
+        other => panic!(
+            "the last frame is not the shutdown status: {other:?}; the last ones: {:?}",
+            &seen[seen.len().saturating_sub(6)..]
+        ),
     }
     eprintln!(
         "hub panic after {PANIC_AFTER} records: PWM last on at sample {last_on}, {off} PWM-off Duty frames after it, the stage sent {total} samples in all; {msg}"
