@@ -216,7 +216,10 @@ impl Lockstep {
         let settings = self.settings;
         let f = &settings.file;
         let base = settings.base;
-        let dt = 1.0 / f.rig.controller.f_sample_hz;
+        // The sequencer's (and `impair_at`'s) axis: Samples (full) or
+        // StageReports (split, one per outer period).
+        let split = f.rig.topology == vsc_config::Topology::Split;
+        let dt = settings.loop_period_ns() as f64 * 1e-9;
         let mut cfg = vscd::session::loop_config(&settings, Some(self.can_timeout_ns));
         cfg.timing = vsc_config::daemon::Timing::Sample;
         let ctl = Controller::new(&f.rig.controller).expect("controller");
@@ -230,6 +233,15 @@ impl Lockstep {
         emu_cfg.base = base;
         emu_cfg.clock = EmuClock::Lockstep;
         emu_cfg.pwm_timeout_ns = self.pwm_timeout_ns;
+        if split {
+            // The stage firmware's reference watchdog is the PWM watchdog.
+            let c = &f.rig.controller;
+            let mut p = vsc_stage::StageParams::new(c.inner(), c.voltage_divider);
+            p.ref_timeout_ticks =
+                ((self.pwm_timeout_ns as f64 * 1e-9 * c.f_sample_hz).round() as u32).max(1);
+            p.i_trip_a = f.protect.i_max_a;
+            emu_cfg.topology = vsc_emu::Topology::Split(p);
+        }
         let mut emulator = Emulator::new(&emu_cfg).expect("emulator");
         emulator.set_answer_wait_ns(self.answer_wait_ns);
 
@@ -248,7 +260,12 @@ impl Lockstep {
         let emu_stop2 = Arc::clone(&emu_stop);
         let ext2 = Arc::clone(&extremes);
         let stage = std::thread::spawn(move || {
-            let mut side = StageSide::new(tap, base, seq);
+            let side = StageSide::new(tap, base, seq);
+            let mut side = if split {
+                side.counting(MsgKind::StageReport)
+            } else {
+                side
+            };
             // One period at a time, so the plant's true extremes are seen.
             let mut r = Ok(emulator.stats());
             while !emu_stop2.load(Relaxed) {
@@ -409,7 +426,7 @@ impl<B: Bus> Tap<B> {
 
 impl<B: Bus> Bus for Tap<B> {
     fn send(&mut self, f: &Frame) -> Result<(), BusError> {
-        if f.id == self.base.id(MsgKind::Samples) {
+        if f.id == self.base.id(MsgKind::Samples) || f.id == self.base.id(MsgKind::StageReport) {
             self.sent.fetch_add(1, Relaxed);
         }
         self.inner.send(f)
