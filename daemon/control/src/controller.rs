@@ -33,7 +33,7 @@ use thiserror::Error;
 
 use crate::current::CurrentLoop;
 use crate::dc_bus::{self, DcBus, DcBusDesign};
-use crate::inner::{InnerLoops, InnerParams};
+use crate::inner::{CurrentRefs, InnerLoops, InnerParams};
 use crate::outer::{OuterLoop, OuterParams};
 use crate::pll::Pll;
 use crate::{Duty, Samples};
@@ -114,6 +114,30 @@ pub struct Internals {
     pub vo_ref: f64,
     /// Reactive power reference in use \[var\].
     pub q_ref: f64,
+}
+
+impl Internals {
+    /// The snapshot of the two halves after tick `tick`, with `refs` the
+    /// references the current loop used (the one place both cascades,
+    /// [`Controller`] and [`crate::SplitController`], assemble it).
+    pub(crate) fn of(tick: u64, inner: &InnerLoops, refs: CurrentRefs, outer: &OuterLoop) -> Self {
+        let pll = inner.pll();
+        Internals {
+            tick,
+            ip_ref: refs.ip_ref,
+            iq_ref: refs.iq_ref,
+            is_ref: inner.is_ref(),
+            theta: pll.theta(),
+            omega: pll.omega(),
+            v1: pll.v1(),
+            locked: pll.locked(),
+            u: inner.u(),
+            m: inner.m(),
+            enabled: inner.last_enabled(),
+            vo_ref: outer.vo_ref(),
+            q_ref: outer.q_ref(),
+        }
+    }
 }
 
 /// Why controller parameters were rejected.
@@ -281,23 +305,7 @@ impl Controller {
                 ..Internals::default()
             };
         }
-        let pll = self.inner.pll();
-        let refs = self.outer.refs();
-        Internals {
-            tick: self.tick - 1,
-            ip_ref: refs.ip_ref,
-            iq_ref: refs.iq_ref,
-            is_ref: self.inner.is_ref(),
-            theta: pll.theta(),
-            omega: pll.omega(),
-            v1: pll.v1(),
-            locked: pll.locked(),
-            u: self.inner.u(),
-            m: self.inner.m(),
-            enabled: self.inner.last_enabled(),
-            vo_ref: self.outer.vo_ref(),
-            q_ref: self.outer.q_ref(),
-        }
+        Internals::of(self.tick - 1, &self.inner, self.outer.refs(), &self.outer)
     }
 
     /// The parameters (with the DC-bus design currently applied).

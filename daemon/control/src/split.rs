@@ -105,22 +105,12 @@ impl SplitController {
     /// The signals after the last tick; `ip_ref`/`iq_ref` are the
     /// references the current loop used.
     pub fn internals(&self) -> Internals {
-        let pll = self.inner.pll();
-        Internals {
-            tick: self.tick.saturating_sub(1),
-            ip_ref: self.refs.ip_ref,
-            iq_ref: self.refs.iq_ref,
-            is_ref: self.inner.is_ref(),
-            theta: pll.theta(),
-            omega: pll.omega(),
-            v1: pll.v1(),
-            locked: pll.locked(),
-            u: self.inner.u(),
-            m: self.inner.m(),
-            enabled: self.inner.last_enabled(),
-            vo_ref: self.outer.vo_ref(),
-            q_ref: self.outer.q_ref(),
-        }
+        Internals::of(
+            self.tick.saturating_sub(1),
+            &self.inner,
+            self.refs,
+            &self.outer,
+        )
     }
 
     /// The inner loops.
