@@ -20,7 +20,8 @@ use crate::telemetry::{
 use crate::validate::{
     ConfigError, Rig, Shown, Topology, brief, design_inputs, out_of_range, validate_rig, within,
 };
-use vsc_control::feasibility::{self, Feasibility, Infeasible, LoopContext};
+use vsc_control::feasibility::{self, Infeasible, LoopContext};
+use vsc_control::report::DesignReport;
 pub use vsc_tick::params::{ProtectParams, RtParams, SupervisorParams, Timing};
 
 /// Highest CAN id base that leaves room for the highest message offset
@@ -102,8 +103,9 @@ pub struct DaemonFile {
     /// Where the DC-bus design runs: what its feasibility is judged
     /// against (also for a remote redesign).
     pub loop_context: LoopContext,
-    /// The figures the configured design was judged feasible by.
-    pub feasibility: Feasibility,
+    /// The configured design's figures (with what it was judged feasible
+    /// by): the one owner of its gains' figures and %I3.
+    pub report: DesignReport,
     /// What is accepted but worth saying (every program prints these on
     /// stderr): a full-load step of the `--emulate` sequence that reaches a
     /// trip of `[protect]`.
@@ -176,9 +178,11 @@ pub fn validate_daemon(raw: &RawFile, default_name: &str) -> Result<DaemonFile, 
     )?;
     let record = record_params(&raw.record.clone().unwrap_or_default())?;
     let loop_context = loop_context(&rig, &daemon, &protect);
-    let feasibility = feasibility::check(&rig.design, &loop_context)
+    let report = feasibility::check(&rig.design, &loop_context)
+        .and_then(|f| Ok(DesignReport::new(rig.design, f)?))
         .map_err(|reason| infeasible(&rig, &daemon, &protect, reason))?;
-    let warnings = feasibility
+    let warnings = report
+        .feasibility
         .trip
         .map(|t| {
             format!(
@@ -201,7 +205,7 @@ pub fn validate_daemon(raw: &RawFile, default_name: &str) -> Result<DaemonFile, 
         remote,
         record,
         loop_context,
-        feasibility,
+        report,
         warnings,
     })
 }

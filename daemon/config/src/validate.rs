@@ -441,7 +441,7 @@ fn file_key_error(e: ControlError, spec: &DesignSpec, c: &ControllerParams) -> C
 pub fn validate(raw: RawFile, default_name: &str) -> Result<SimConfig, ConfigError> {
     let file = crate::daemon::validate_daemon(&raw, default_name)?;
     let name = file.name;
-    let feasibility = file.feasibility;
+    let feasibility = file.report.feasibility;
     let warnings = file.warnings;
     let Rig {
         design_spec,

@@ -27,7 +27,9 @@
 //! - [`analysis`]: |G_vl(jw)|, %I3 (eq. 19), exact power-step responses
 //!   (eqs. 14, 29-31), ITAE (eq. 32), open-loop phase margin (Fig. 10);
 //! - [`feasibility`]: a design checked as a whole where it runs (sampled,
-//!   delayed, clamped, between the protections).
+//!   delayed, clamped, between the protections);
+//! - [`report`]: every figure of the design in force, computed once
+//!   (gains, %I3, Table 2 row, ITAE, margins, the scheme's label).
 //!
 //! # `no_std`
 //!
@@ -59,7 +61,11 @@ pub mod outer;
 pub mod pi;
 pub mod pll;
 pub mod pr;
+#[cfg(feature = "std")]
+pub mod report;
 pub mod split;
+#[cfg(any(test, feature = "testing"))]
+pub mod testing;
 
 pub use controller::{Controller, ControllerParams, Internals};
 pub use dc_bus::{DcBusDesign, DcBusPlant, Scheme};

@@ -211,7 +211,7 @@ fn main() -> ExitCode {
                 for w in &s.file.warnings {
                     say(format_args!("vscd: warning: {w}"));
                 }
-                let f = &s.file.feasibility;
+                let f = &s.file.report.feasibility;
                 say_out(&format!(
                     "{}: ok ({}; {} Hz sampling, bus load {:.1} %; DC-bus design: crossover {:.2} Hz, sampled phase margin {:.1} deg, %I3 {:.2}, full-load steps {:.1} ..= {:.1} V)\n",
                     path.display(),

@@ -25,9 +25,9 @@
 
 use vsc_config::daemon::DaemonFile;
 use vsc_config::telemetry::RemoteParams;
-use vsc_control::analysis;
 use vsc_control::design::{self, Bandwidth, DcBusDesign, DcBusPlant, DesignSpec, Margin, Scheme};
 use vsc_control::feasibility::{self, LoopContext};
+use vsc_control::report::DesignReport;
 use vsc_payload::{Params, ParamsRequest, RemoteCommand};
 
 use crate::supervisor::{Command, ParamUpdate};
@@ -40,7 +40,7 @@ pub struct ParamsCore {
     vo_ref_v: f64,
     q_ref_var: f64,
     i3_percent: f64,
-    design: DcBusDesign,
+    report: DesignReport,
     loop_context: LoopContext,
 }
 
@@ -48,14 +48,11 @@ pub struct ParamsCore {
 /// switches to a scheme designed for a %I3 (the paper's 2 %).
 const NOTCH_FALLBACK_I3_PERCENT: f64 = 2.0;
 
-fn scheme_name(s: Scheme) -> &'static str {
-    s.name()
-}
-
 impl ParamsCore {
     /// The parameters of a validated daemon configuration.
     pub fn new(file: &DaemonFile) -> Self {
-        let design = file.rig.design;
+        let report = file.report;
+        let design = report.design;
         Self {
             remote: file.remote,
             plant: design.plant,
@@ -66,9 +63,9 @@ impl ParamsCore {
             i3_percent: if design.scheme == Scheme::Notch {
                 NOTCH_FALLBACK_I3_PERCENT
             } else {
-                analysis::i3_percent(&design).unwrap_or(f64::NAN)
+                report.i3_percent()
             },
-            design,
+            report,
             loop_context: file.loop_context,
         }
     }
@@ -78,13 +75,13 @@ impl ParamsCore {
         Params {
             vo_ref_v: self.vo_ref_v,
             q_ref_var: self.q_ref_var,
-            scheme: scheme_name(self.design.scheme).to_string(),
+            scheme: self.report.label().to_string(),
             target_i3_percent: self.i3_percent,
-            phase_margin_deg: self.design.phase_margin_deg,
-            kp: self.design.kp,
-            ti_s: self.design.ti,
-            tf_s: self.design.tf,
-            f_n_hz: self.design.natural_freq_hz(),
+            phase_margin_deg: self.report.design.phase_margin_deg,
+            kp: self.report.design.kp,
+            ti_s: self.report.design.ti,
+            tf_s: self.report.design.tf,
+            f_n_hz: self.report.natural_freq_hz(),
             set_allowed: self.remote.allow_set,
         }
     }
@@ -96,7 +93,12 @@ impl ParamsCore {
 
     /// The design in force.
     pub fn design(&self) -> &DcBusDesign {
-        &self.design
+        &self.report.design
+    }
+
+    /// The design in force with its figures.
+    pub fn report(&self) -> &DesignReport {
+        &self.report
     }
 
     /// Checks a set request (the raw JSON payload); on success returns the
@@ -134,11 +136,11 @@ impl ParamsCore {
         if let Some(q) = req.q_ref_var {
             next.q_ref_var = bound("q_ref_var", q, -r.q_ref_max_var, r.q_ref_max_var)?;
         }
-        let mut scheme = self.design.scheme;
+        let mut scheme = self.report.design.scheme;
         if let Some(s) = &req.scheme {
             scheme = Scheme::from_name(s)
                 .ok_or_else(|| format!("scheme = {s:?} refused: accepted {}", Scheme::NAMES))?;
-            if scheme != self.design.scheme && !r.allow_scheme_change {
+            if scheme != self.report.design.scheme && !r.allow_scheme_change {
                 return Err(format!(
                     "scheme = {s:?} refused: scheme changes are disabled (remote.allow_scheme_change = false)"
                 ));
@@ -152,7 +154,7 @@ impl ParamsCore {
                 r.target_i3_max_percent,
             )?;
         }
-        let mut pm = self.design.phase_margin_deg;
+        let mut pm = self.report.design.phase_margin_deg;
         if let Some(p) = req.phase_margin_deg {
             pm = bound(
                 "phase_margin_deg",
@@ -162,9 +164,9 @@ impl ParamsCore {
             )?;
         }
         let redesign = next.vo_ref_v != self.vo_ref_v
-            || scheme != self.design.scheme
+            || scheme != self.report.design.scheme
             || next.i3_percent != self.i3_percent
-            || pm != self.design.phase_margin_deg;
+            || pm != self.report.design.phase_margin_deg;
         let mut new_design = None;
         if redesign {
             let plant = DcBusPlant {
@@ -175,8 +177,8 @@ impl ParamsCore {
                 // %I3 is 0 at any crossover when the notch is tuned: the
                 // notch scheme takes its crossover of least ITAE at the
                 // phase margin, with the rig's Q (or the default).
-                let q = if self.design.scheme == Scheme::Notch {
-                    self.design.notch_q
+                let q = if self.report.design.scheme == Scheme::Notch {
+                    self.report.design.notch_q
                 } else {
                     vsc_control::notch_design::Q_DEFAULT
                 };
@@ -192,15 +194,16 @@ impl ParamsCore {
             }
             .map_err(|e| format!("design refused: {e}"))?;
             vsc_control::dc_bus::validate_design(&d).map_err(|e| format!("design refused: {e}"))?;
-            feasibility::check_against_trips(&d, &self.loop_context).map_err(|e| {
+            let feasible = feasibility::check_against_trips(&d, &self.loop_context).map_err(|e| {
                 format!(
                     "design refused: scheme = {:?}, phase_margin_deg = {pm}, target_i3_percent = {}, vo_ref_v = {} (each inside its bound) make together a design that is not feasible: {e}",
-                    scheme_name(scheme),
+                    scheme.name(),
                     next.i3_percent,
                     next.vo_ref_v
                 )
             })?;
-            next.design = d;
+            next.report =
+                DesignReport::new(d, feasible).map_err(|e| format!("design refused: {e}"))?;
             new_design = Some(d);
         }
         let update = ParamUpdate {
@@ -235,6 +238,7 @@ pub fn command(cmd: RemoteCommand, allow_set: bool) -> Result<Command, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use vsc_control::analysis;
 
     fn core(allow: bool) -> ParamsCore {
         let text = format!(

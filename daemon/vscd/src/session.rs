@@ -32,7 +32,7 @@ use vsc_control::controller::ControlError;
 
 use crate::config::Settings;
 use crate::hub::{Hub, HubConfig, HubError, HubRings, ParamsService};
-use crate::r#loop::{Event, Live, LoopConfig, LoopOutcome, Queues, Record, RtLoop, Taps};
+use crate::r#loop::{Event, Live, LoopConfig, LoopOutcome, Queues, RtLoop, Taps, TickRecord};
 use crate::rt::{Clock, RtReport};
 use crate::summary::{
     RecordingFailed, RecordingFigures, RunFacts, StepSchedule, StreamPlan, Summary,
@@ -107,7 +107,7 @@ pub enum SessionError {
 /// (it waits for samples anyway).
 #[derive(Default)]
 pub struct Backlog {
-    ring: OnceLock<Arc<ringbuf::HeapRb<Record>>>,
+    ring: OnceLock<Arc<ringbuf::HeapRb<TickRecord>>>,
 }
 
 impl std::fmt::Debug for Backlog {
@@ -160,7 +160,7 @@ pub struct RunReport {
     /// The loop's statistics.
     pub outcome: LoopOutcome,
     /// The newest raw ticks ([`SessionOptions::keep_records`] of them).
-    pub records: Vec<Record>,
+    pub records: Vec<TickRecord>,
     /// The summary stream's figures.
     pub control: crate::summary::ControlFigures,
     /// The `--record` CSV (None: off): rows written, or why it failed.
@@ -659,7 +659,7 @@ pub fn run_meta(settings: &Settings) -> vsc_recorder::RunMeta {
     use std::collections::BTreeMap;
     let f = &settings.file;
     let c = &f.rig.controller;
-    let d = &f.rig.design;
+    let report = &f.report;
     let mut metadata = BTreeMap::new();
     let mut put = |k: &str, v: String| {
         metadata.insert(k.to_string(), v);
@@ -685,24 +685,11 @@ pub fn run_meta(settings: &Settings) -> vsc_recorder::RunMeta {
     put("ls_h", f.rig.plant.ls_h.to_string());
     put("timing", format!("{:?}", f.rt.timing).to_lowercase());
     put("can_base_id", format!("0x{:03x}", f.bus.base_id));
-    let mut gains = BTreeMap::new();
-    let mut g = |k: &str, v: f64| {
-        gains.insert(k.to_string(), v.to_string());
-    };
-    g("kp_a_per_v", d.kp);
-    g("ti_s", d.ti);
-    g("tf_s", d.tf);
-    g("f_n_hz", d.natural_freq_hz());
-    g("phase_margin_deg", d.phase_margin_deg);
-    g("beta", d.beta);
-    g("xi", d.xi);
-    if d.scheme == vsc_control::Scheme::Notch {
-        g("notch_q", d.notch_q);
-    }
-    if let Ok(i3) = vsc_control::analysis::i3_percent(d) {
-        g("i3_percent", i3);
-    }
-    gains.insert("scheme".into(), d.scheme.name().into());
+    let mut gains: BTreeMap<String, String> = report
+        .figures()
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect();
+    gains.insert("scheme".into(), report.label().into());
     vsc_recorder::RunMeta {
         rig_id: f.daemon.rig_id.clone(),
         config_name: f.name.clone(),

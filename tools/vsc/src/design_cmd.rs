@@ -6,7 +6,6 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use serde::Serialize;
 use vsc_control::Scheme;
-use vsc_control::analysis;
 use vsc_control::design::DcBusPlant;
 use vsc_control::feasibility::Settle;
 
@@ -95,36 +94,37 @@ pub fn run(config: Option<&Path>, sweep: bool, out: &Path, json: bool) -> Result
     }
     let path = config.context("a CONFIG file is required without --sweep")?;
     let cfg = vsc_config::load_file(path)?;
-    let d = cfg.design;
-    let row = d.table2_row(960.0)?;
-    let itae = analysis::itae(&d, 1000.0);
-    let mut robustness = Vec::new();
-    for k in [0.7, 1.0, 1.3] {
-        let m = analysis::margins(&d, k)?;
-        robustness.push(Margin {
-            v1_factor: k,
-            crossover_hz: m.crossover_rad_s / vsc_control::TAU,
+    let r = &vsc_control::report::DesignReport::new(cfg.design, cfg.feasibility)?;
+    let d = r.design;
+    let row = r.table2();
+    let itae = r.itae_v_s2;
+    let robustness = r
+        .robustness
+        .iter()
+        .map(|m| Margin {
+            v1_factor: m.v1_factor,
+            crossover_hz: m.crossover_hz,
             phase_margin_deg: m.phase_margin_deg,
-        });
-    }
-    let f = &cfg.feasibility;
+        })
+        .collect();
+    let f = &r.feasibility;
     for w in &cfg.warnings {
         eprintln!("vsc: warning: {w}");
     }
     let o = DesignOut {
         name: cfg.name.clone(),
-        scheme: d.scheme.name(),
+        scheme: r.label(),
         phase_margin_deg: d.phase_margin_deg,
-        beta: (d.scheme == Scheme::Improved).then_some(d.beta),
-        xi: (d.scheme == Scheme::Conventional).then_some(d.xi),
-        notch_q: (d.scheme == Scheme::Notch).then_some(d.notch_q),
+        beta: r.beta(),
+        xi: r.xi(),
+        notch_q: r.notch_q(),
         omega_n_rad_s: d.omega_n,
-        natural_freq_hz: d.natural_freq_hz(),
+        natural_freq_hz: r.natural_freq_hz(),
         kp_a_per_v: d.kp,
         ti_s: d.ti,
         tf_s: d.tf,
         table2: Table2 {
-            power_step_w: 960.0,
+            power_step_w: vsc_control::report::TABLE2_STEP_W,
             co_f: row.co,
             delta_vo_max_v: row.delta_vo_max,
             i3_percent: row.i3_percent,

@@ -116,7 +116,7 @@ fn check_feasibility(
 pub fn check_daemon(f: &DaemonFile) -> Result<(), String> {
     check_rig(&f.rig)?;
     check_feasibility(
-        &f.feasibility,
+        &f.report.feasibility,
         f.protect.vo_max_v,
         f.loop_context.ts_s,
         f.rig.design.tf,
