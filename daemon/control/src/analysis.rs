@@ -554,6 +554,41 @@ pub fn itae(design: &DcBusDesign, power_w: f64) -> f64 {
         .unwrap_or(f64::NAN)
 }
 
+/// Golden-section search for a minimum of `f` on `[a, b]` (unimodal
+/// there): at most `iters` steps, stopping early once the bracket is
+/// within `rel_tol` of `|b|`; returns the final bracket. The one search of
+/// the crate's peak and best-bandwidth finders.
+pub(crate) fn golden_section_min(
+    mut f: impl FnMut(f64) -> f64,
+    mut a: f64,
+    mut b: f64,
+    iters: usize,
+    rel_tol: f64,
+) -> (f64, f64) {
+    let r = 0.5 * (5.0_f64.sqrt() - 1.0);
+    let (mut c, mut d) = (b - r * (b - a), a + r * (b - a));
+    let (mut fc, mut fd) = (f(c), f(d));
+    for _ in 0..iters {
+        if b - a <= rel_tol * b.abs() {
+            break;
+        }
+        if fc < fd {
+            b = d;
+            d = c;
+            fd = fc;
+            c = b - r * (b - a);
+            fc = f(c);
+        } else {
+            a = c;
+            c = d;
+            fc = fd;
+            d = a + r * (b - a);
+            fd = f(d);
+        }
+    }
+    (a, b)
+}
+
 /// How [`PowerStep::eval`] evaluates the response.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum StepMethod {
@@ -742,29 +777,9 @@ impl PowerStep {
                 best_i = i;
             }
         }
-        let (mut a, mut b) = ((best_i as f64 - 1.0) * step, (best_i as f64 + 1.0) * step);
-        let f = |t: f64| self.eval(t).abs();
-        let r = 0.5 * (5.0_f64.sqrt() - 1.0);
-        let (mut c, mut d) = (b - r * (b - a), a + r * (b - a));
-        let (mut fc, mut fd) = (f(c), f(d));
-        for _ in 0..200 {
-            if b - a <= 1e-14 * b.abs() {
-                break;
-            }
-            if fc > fd {
-                b = d;
-                d = c;
-                fd = fc;
-                c = b - r * (b - a);
-                fc = f(c);
-            } else {
-                a = c;
-                c = d;
-                fc = fd;
-                d = a + r * (b - a);
-                fd = f(d);
-            }
-        }
+        let (a, b) = ((best_i as f64 - 1.0) * step, (best_i as f64 + 1.0) * step);
+        // Largest |e_v|: the least of its negative.
+        let (a, b) = golden_section_min(|t| -self.eval(t).abs(), a, b, 200, 1e-14);
         let t = 0.5 * (a + b);
         let v = self.eval(t);
         if v.abs() >= best {

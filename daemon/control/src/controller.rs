@@ -352,14 +352,7 @@ mod tests {
     use crate::TAU;
     use crate::design::{DcBusPlant, Scheme};
 
-    const FS: f64 = 20_000.0;
-    const TS: f64 = 1.0 / FS;
-    const V1: f64 = 325.27;
-    const VO: f64 = 400.0;
-    const CO: f64 = 1.1e-3;
-    const LS: f64 = 8.2e-3;
-    const RS: f64 = 0.68;
-    const R_LOAD: f64 = 166.67;
+    use crate::testing::{AveragedRig as Rig, CO, FS, LS, R_LOAD, RS, TS, V1, VO};
 
     fn plant() -> DcBusPlant {
         DcBusPlant {
@@ -428,49 +421,6 @@ mod tests {
         }
     }
 
-    /// Averaged converter: `Ls di/dt = v_s - Rs i - m v_o`,
-    /// `Co dv_o/dt = m i - v_o / R`, RK4 with 4 sub-steps per period, m held
-    /// over the period. The grid phase starts at `phase0`.
-    struct Rig {
-        i: f64,
-        vo: f64,
-        t: f64,
-        phase0: f64,
-        r_load: f64,
-    }
-
-    impl Rig {
-        fn vs(&self, t: f64) -> f64 {
-            V1 * (TAU * 50.0 * t + self.phase0).cos()
-        }
-        fn deriv(&self, t: f64, i: f64, vo: f64, m: f64) -> (f64, f64) {
-            (
-                (self.vs(t) - RS * i - m * vo) / LS,
-                (m * i - vo / self.r_load) / CO,
-            )
-        }
-        fn advance(&mut self, m: f64) {
-            let h = TS / 4.0;
-            for _ in 0..4 {
-                let (t, i, v) = (self.t, self.i, self.vo);
-                let k1 = self.deriv(t, i, v, m);
-                let k2 = self.deriv(t + h / 2.0, i + h / 2.0 * k1.0, v + h / 2.0 * k1.1, m);
-                let k3 = self.deriv(t + h / 2.0, i + h / 2.0 * k2.0, v + h / 2.0 * k2.1, m);
-                let k4 = self.deriv(t + h, i + h * k3.0, v + h * k3.1, m);
-                self.i += h / 6.0 * (k1.0 + 2.0 * k2.0 + 2.0 * k3.0 + k4.0);
-                self.vo += h / 6.0 * (k1.1 + 2.0 * k2.1 + 2.0 * k3.1 + k4.1);
-                self.t += h;
-            }
-        }
-        fn samples(&self) -> Samples {
-            Samples {
-                v_s: self.vs(self.t),
-                i_s: self.i,
-                v_o: self.vo,
-            }
-        }
-    }
-
     /// Steady-state figures over the last `window` seconds of a run.
     struct Measured {
         vo_mean: f64,
@@ -482,13 +432,7 @@ mod tests {
     /// PLL warm-up with the loops disabled (plant frozen at v_o = 400 V,
     /// i = 0), then `run_s` seconds enabled with the load.
     fn run(ctl: &mut Controller, run_s: f64, window_s: f64, phase0: f64) -> Measured {
-        let mut rig = Rig {
-            i: 0.0,
-            vo: VO,
-            t: 0.0,
-            phase0,
-            r_load: R_LOAD,
-        };
+        let mut rig = Rig::new(phase0);
         for _ in 0..2000 {
             let d = ctl.step(&rig.samples());
             assert_eq!(

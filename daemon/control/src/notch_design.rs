@@ -381,26 +381,7 @@ pub fn best_crossover_hz(plant: &DcBusPlant, pm_deg: f64, q: f64) -> Result<f64,
             .and_then(|d| NotchStep::new(&d, 1000.0, 1.0).ok())
             .map_or(f64::INFINITY, |s| s.itae())
     };
-    let (mut a, mut b) = (0.02 * f_max, 0.98 * f_max);
-    let r = 0.5 * (5f64.sqrt() - 1.0);
-    let mut c = b - r * (b - a);
-    let mut e = a + r * (b - a);
-    let (mut fc, mut fe) = (dv(c), dv(e));
-    for _ in 0..40 {
-        if fc < fe {
-            b = e;
-            e = c;
-            fe = fc;
-            c = b - r * (b - a);
-            fc = dv(c);
-        } else {
-            a = c;
-            c = e;
-            fc = fe;
-            e = a + r * (b - a);
-            fe = dv(e);
-        }
-    }
+    let (a, b) = crate::analysis::golden_section_min(dv, 0.02 * f_max, 0.98 * f_max, 40, 0.0);
     let f = 0.5 * (a + b);
     design(plant, pm_deg, f, q)?;
     Ok(f)

@@ -12,14 +12,7 @@ use vsc_control::controller::{CurrentLoopParams, PllParams};
 use vsc_control::{DcBusDesign, DcBusPlant, OuterLoop, OuterParams, Scheme, TAU};
 use vsc_proto::{Reference, StageReport};
 
-const FS: f64 = 20_000.0;
-const TS: f64 = 1.0 / FS;
-const V1: f64 = 325.27;
-const VO: f64 = 400.0;
-const CO: f64 = 1.1e-3;
-const LS: f64 = 8.2e-3;
-const RS: f64 = 0.68;
-const R_LOAD: f64 = 166.67;
+use vsc_control::testing::{AveragedRig as Rig, CO, FS, LS, R_LOAD, RS, TS, V1, VO};
 const BASE: CanBase = CanBase::DEFAULT;
 
 /// Design example 2 (improved, beta = 5.8284, w_n = 2 pi 12.93), eqs. 22/27.
@@ -78,49 +71,6 @@ fn outer(divider: u32) -> OuterLoop {
         v1_nominal: V1,
     })
     .expect("valid outer loop")
-}
-
-/// Averaged converter: `Ls di/dt = v_s - Rs i - m v_o`,
-/// `Co dv_o/dt = m i - v_o / R`, RK4 with 4 sub-steps per period, m held
-/// over the period (as in vsc-control's controller tests).
-struct Rig {
-    i: f64,
-    vo: f64,
-    t: f64,
-    phase0: f64,
-    r_load: f64,
-}
-
-impl Rig {
-    fn vs(&self, t: f64) -> f64 {
-        V1 * (TAU * 50.0 * t + self.phase0).cos()
-    }
-    fn deriv(&self, t: f64, i: f64, vo: f64, m: f64) -> (f64, f64) {
-        (
-            (self.vs(t) - RS * i - m * vo) / LS,
-            (m * i - vo / self.r_load) / CO,
-        )
-    }
-    fn advance(&mut self, m: f64) {
-        let h = TS / 4.0;
-        for _ in 0..4 {
-            let (t, i, v) = (self.t, self.i, self.vo);
-            let k1 = self.deriv(t, i, v, m);
-            let k2 = self.deriv(t + h / 2.0, i + h / 2.0 * k1.0, v + h / 2.0 * k1.1, m);
-            let k3 = self.deriv(t + h / 2.0, i + h / 2.0 * k2.0, v + h / 2.0 * k2.1, m);
-            let k4 = self.deriv(t + h, i + h * k3.0, v + h * k3.1, m);
-            self.i += h / 6.0 * (k1.0 + 2.0 * k2.0 + 2.0 * k3.0 + k4.0);
-            self.vo += h / 6.0 * (k1.1 + 2.0 * k2.1 + 2.0 * k3.1 + k4.1);
-            self.t += h;
-        }
-    }
-    fn samples(&self) -> Samples {
-        Samples {
-            v_s: self.vs(self.t),
-            i_s: self.i,
-            v_o: self.vo,
-        }
-    }
 }
 
 /// The daemon's side, in miniature: answers each report with the outer
@@ -184,13 +134,7 @@ fn closed_loop(divider: u32, run_s: f64, window_s: f64) -> (f64, f64, f64, Stage
     let mut st = stage(divider);
     let mut d = Daemon::new(divider);
     let phase0 = 0.7;
-    let mut rig = Rig {
-        i: 0.0,
-        vo: VO,
-        t: 0.0,
-        phase0,
-        r_load: R_LOAD,
-    };
+    let mut rig = Rig::new(phase0);
     for _ in 0..2000 {
         let out = st.tick(&rig.samples());
         assert!(!out.duty.enable, "PWM off while disabled");

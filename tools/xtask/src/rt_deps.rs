@@ -7,7 +7,7 @@
 //! compile-time only and left out) with the workspace's features.
 //!
 //! Also here: the shipped binaries' graphs hold no test support (the
-//! `testing` features of `vsc-emu`, `vsc-telemetry` and `vsc-recorder`,
+//! `testing` features of `vsc-control`, `vsc-emu`, `vsc-telemetry` and `vsc-recorder`,
 //! which only tests, benches and examples enable).
 
 use anyhow::{Context, Result, ensure};
