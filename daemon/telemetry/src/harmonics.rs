@@ -211,15 +211,21 @@ pub fn line_current_spectrum(
     })
 }
 
-/// Grid frequency of `records` from the PLL: mean `omega / 2 pi` \[Hz\];
-/// [`NOMINAL_F_GRID_HZ`] when empty or outside [`F_GRID_RANGE_HZ`] (PLL not
-/// running).
+/// Grid frequency of `records` from the PLL ([`Rates::grid_frequency_hz`]).
 pub fn grid_frequency_hz(records: &[TickRecord]) -> f64 {
-    if records.is_empty() {
-        return NOMINAL_F_GRID_HZ;
-    }
-    let mean = records.iter().map(|r| r.omega).sum::<f64>() / records.len() as f64;
-    let f = mean / core::f64::consts::TAU;
+    Rates::over(records).grid_frequency_hz()
+}
+
+/// Sampling period of `records` ([`Rates::sample_period_s`]).
+pub fn sample_period_s(records: &[TickRecord]) -> f64 {
+    Rates::over(records).sample_period_s()
+}
+
+/// The grid frequency of a mean PLL frequency `omega` \[rad/s\]: `omega /
+/// 2 pi` \[Hz\], [`NOMINAL_F_GRID_HZ`] outside [`F_GRID_RANGE_HZ`] (PLL not
+/// running).
+pub fn grid_hz_of_mean_omega(omega: f64) -> f64 {
+    let f = omega / core::f64::consts::TAU;
     if f.is_finite() && (F_GRID_RANGE_HZ.0..=F_GRID_RANGE_HZ.1).contains(&f) {
         f
     } else {
@@ -227,34 +233,84 @@ pub fn grid_frequency_hz(records: &[TickRecord]) -> f64 {
     }
 }
 
-/// Sampling period of `records` \[s\]: from the PLL when it runs (the phase
-/// advance per tick over the frequency, `sum wrap(theta[k+1] - theta[k]) /
-/// sum omega[k]` over consecutive ticks: the controller's own period,
-/// right under a lockstep emulator too, where the receive times are not the
-/// plant's), else from the receive times and sequence numbers, `(t_last -
-/// t_first) / (seq_last - seq_first)`; [`NOMINAL_DT_S`] with fewer than two
-/// records or outside [`DT_RANGE_S`].
-pub fn sample_period_s(records: &[TickRecord]) -> f64 {
-    let ok = |dt: f64| dt.is_finite() && (DT_RANGE_S.0..=DT_RANGE_S.1).contains(&dt);
-    let (mut dth, mut w) = (0.0, 0.0);
-    for p in records.windows(2) {
-        if p[1].seq == p[0].seq + 1 && p[0].omega > 0.0 {
-            let d = (p[1].theta - p[0].theta).rem_euclid(core::f64::consts::TAU);
-            dth += d;
-            w += p[0].omega;
+/// The one estimator of a run's grid frequency and sampling period, fed
+/// one record at a time (O(1) state): [`Window`] folds it over its records,
+/// `vsc log` streams a whole recording through it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Rates {
+    n: u64,
+    omega_sum: f64,
+    /// Sum of the phase advances between consecutive ticks \[rad\].
+    dtheta: f64,
+    /// Sum of the PLL frequencies over the same ticks \[rad/s\].
+    omega_dtheta: f64,
+    /// (seq, t_ns) of the first record.
+    first: Option<(u64, u64)>,
+    /// The previous record.
+    last: Option<TickRecord>,
+}
+
+impl Rates {
+    /// The estimates over `records`.
+    pub fn over(records: &[TickRecord]) -> Self {
+        let mut r = Rates::default();
+        for x in records {
+            r.push(x);
         }
+        r
     }
-    if w > 0.0 && ok(dth / w) {
-        return dth / w;
+
+    /// Takes the next record.
+    pub fn push(&mut self, r: &TickRecord) {
+        if let Some(p) = self.last
+            && r.seq == p.seq + 1
+            && p.omega > 0.0
+        {
+            self.dtheta += (r.theta - p.theta).rem_euclid(core::f64::consts::TAU);
+            self.omega_dtheta += p.omega;
+        }
+        self.first.get_or_insert((r.seq, r.t_ns));
+        self.last = Some(*r);
+        self.n += 1;
+        self.omega_sum += r.omega;
     }
-    let (Some(a), Some(b)) = (records.first(), records.last()) else {
-        return NOMINAL_DT_S;
-    };
-    if b.seq <= a.seq || b.t_ns <= a.t_ns {
-        return NOMINAL_DT_S;
+
+    /// Records taken.
+    pub fn count(&self) -> u64 {
+        self.n
     }
-    let dt = (b.t_ns - a.t_ns) as f64 * 1e-9 / (b.seq - a.seq) as f64;
-    if ok(dt) { dt } else { NOMINAL_DT_S }
+
+    /// Grid frequency from the PLL: mean `omega / 2 pi` \[Hz\];
+    /// [`NOMINAL_F_GRID_HZ`] with no record or outside [`F_GRID_RANGE_HZ`]
+    /// (PLL not running).
+    pub fn grid_frequency_hz(&self) -> f64 {
+        if self.n == 0 {
+            return NOMINAL_F_GRID_HZ;
+        }
+        grid_hz_of_mean_omega(self.omega_sum / self.n as f64)
+    }
+
+    /// Sampling period \[s\]: from the PLL when it runs (the phase advance
+    /// per tick over the frequency, `sum wrap(theta[k+1] - theta[k]) / sum
+    /// omega[k]` over consecutive ticks: the controller's own period, right
+    /// under a lockstep emulator too, where the receive times are not the
+    /// plant's), else from the receive times and sequence numbers, `(t_last
+    /// - t_first) / (seq_last - seq_first)`; [`NOMINAL_DT_S`] with fewer than
+    /// two records or outside [`DT_RANGE_S`].
+    pub fn sample_period_s(&self) -> f64 {
+        let ok = |dt: f64| dt.is_finite() && (DT_RANGE_S.0..=DT_RANGE_S.1).contains(&dt);
+        if self.omega_dtheta > 0.0 && ok(self.dtheta / self.omega_dtheta) {
+            return self.dtheta / self.omega_dtheta;
+        }
+        let (Some((seq_a, t_a)), Some(b)) = (self.first, self.last) else {
+            return NOMINAL_DT_S;
+        };
+        if b.seq <= seq_a || b.t_ns <= t_a {
+            return NOMINAL_DT_S;
+        }
+        let dt = (b.t_ns - t_a) as f64 * 1e-9 / (b.seq - seq_a) as f64;
+        if ok(dt) { dt } else { NOMINAL_DT_S }
+    }
 }
 
 /// The newest records of one rig, at most `capacity`, with contiguous

@@ -23,6 +23,7 @@ use vsc_proto::DaemonState;
 use vsc_recorder::{RecoverReport, RunData};
 
 use vsc_sim::metrics::{MovingAverage, harmonics};
+use vsc_telemetry::harmonics::{Rates, grid_hz_of_mean_omega};
 
 /// Settling band: +-0.5 % of vo_ref (the one definition, vsc-control's).
 pub use vsc_control::feasibility::SETTLING_BAND as BAND_FRACTION;
@@ -210,8 +211,9 @@ pub const MAX_HARMONICS_RING: usize = 1 << 17;
 pub struct FirstPass {
     first: Option<TickRecord>,
     last: Option<TickRecord>,
-    count: u64,
-    omega_sum: f64,
+    /// The grid frequency and sampling period (the estimator the live
+    /// harmonics use).
+    rates: Rates,
     vo: (f64, f64, f64),
     /// Value ranges of (v_o, vo_ref) and (i_s, ip_ref) for the plot.
     pub ranges: [(f64, f64); 2],
@@ -226,8 +228,7 @@ impl FirstPass {
             self.ranges = [(f64::INFINITY, f64::NEG_INFINITY); 2];
         }
         self.last = Some(*r);
-        self.count += 1;
-        self.omega_sum += r.omega;
+        self.rates.push(r);
         self.vo = (
             self.vo.0.min(r.v_o),
             self.vo.1.max(r.v_o),
@@ -245,7 +246,7 @@ impl FirstPass {
 
     /// Ticks seen.
     pub fn count(&self) -> u64 {
-        self.count
+        self.rates.count()
     }
 
     /// The first tick's receive time \[ns\].
@@ -253,18 +254,15 @@ impl FirstPass {
         self.first.map(|r| r.t_ns)
     }
 
-    /// Sampling period \[s\] from the ticks (sequence numbers over time).
+    /// Sampling period \[s\] ([`Rates::sample_period_s`]); None before
+    /// two ticks.
     pub fn sample_period(&self) -> Option<f64> {
-        let (a, b) = (self.first?, self.last?);
-        if b.seq <= a.seq || b.t_ns <= a.t_ns {
-            return None;
-        }
-        Some((b.t_ns - a.t_ns) as f64 * 1e-9 / (b.seq - a.seq) as f64)
+        (self.rates.count() >= 2).then(|| self.rates.sample_period_s())
     }
 
-    /// Grid frequency from the PLL over every tick (50 Hz when implausible).
+    /// Grid frequency from the PLL over every tick ([`Rates`]).
     fn grid_hz(&self) -> f64 {
-        plausible_grid_hz(self.omega_sum, self.count)
+        self.rates.grid_frequency_hz()
     }
 
     /// The half-grid-cycle averaging window \[ticks\] (None without a
@@ -273,14 +271,6 @@ impl FirstPass {
         let dt = self.sample_period()?;
         Some(((0.5 / self.grid_hz()) / dt).round().max(1.0) as usize)
     }
-}
-
-/// Grid frequency of a sum of PLL frequencies over `n` ticks (50 Hz when
-/// implausible).
-fn plausible_grid_hz(omega_sum: f64, n: u64) -> f64 {
-    let n = n.max(1) as f64;
-    let f = omega_sum / n / (2.0 * std::f64::consts::PI);
-    if (40.0..=70.0).contains(&f) { f } else { 50.0 }
 }
 
 /// The second pass: the DC-bus figures and the harmonics ring.
@@ -413,7 +403,7 @@ impl SecondPass {
         let fs = 1.0 / dt;
         let avail = self.seg_len.min(fs.round() as usize).min(self.ring.len());
         let seg = self.ring.range(self.ring.len() - avail..);
-        let f = plausible_grid_hz(seg.clone().map(|x| x.1).sum::<f64>(), avail as u64);
+        let f = grid_hz_of_mean_omega(seg.clone().map(|x| x.1).sum::<f64>() / avail.max(1) as f64);
         let cycles = (avail as f64 * f / fs + 1e-9).floor() as usize;
         if cycles == 0 {
             return None;
@@ -510,13 +500,13 @@ pub fn summarise_passes(runs: &[RunData], p1: &FirstPass, p2: &SecondPass) -> Lo
         .collect();
     faults.sort();
     faults.dedup();
-    let v_o = (p1.count > 0).then(|| VoStats {
+    let v_o = (p1.count() > 0).then(|| VoStats {
         min_v: p1.vo.0,
         max_v: p1.vo.1,
-        mean_v: p1.vo.2 / p1.count as f64,
+        mean_v: p1.vo.2 / p1.count() as f64,
     });
     let missing = match (p1.first, p1.last) {
-        (Some(a), Some(b)) if b.seq >= a.seq => (b.seq - a.seq + 1).saturating_sub(p1.count),
+        (Some(a), Some(b)) if b.seq >= a.seq => (b.seq - a.seq + 1).saturating_sub(p1.count()),
         _ => 0,
     };
     let topology = meta("topology");
