@@ -49,7 +49,7 @@ use serde_json::Value;
 use vsc_proto::{CanBase, DaemonState, DecodeError, Frame, Message, decode};
 use vsc_vcan_tests::candump::{LogFrame, parse_log};
 use vsc_vcan_tests::dbc::{DbcDecoder, factor_of, value_of};
-use vscd::r#loop::Record as Row;
+use vscd::r#loop::TickRecord as Row;
 use vscd::record_csv as record;
 
 fn env_path(key: &str) -> PathBuf {

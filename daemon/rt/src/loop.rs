@@ -51,7 +51,8 @@ use vsc_proto::{
 };
 
 use crate::rt::Clock;
-use vsc_proto::TickRecord;
+/// One tick's record (fixed size, `Copy`), what the RT loop hands over.
+pub use vsc_proto::TickRecord;
 use vsc_tick::deadline::{DeadlineMonitor, Group, Pacer, TickTimes};
 use vsc_tick::params::{Timing, Topology};
 use vsc_tick::supervisor::{Command, Limits, Supervisor, Transition};
@@ -71,7 +72,7 @@ pub struct Event {
 /// The RT loop's ends of its queues.
 pub struct Queues {
     /// Per-tick records out.
-    pub records: HeapProd<Record>,
+    pub records: HeapProd<TickRecord>,
     /// Supervisor transitions out.
     pub events: HeapProd<Event>,
     /// Commands in.
@@ -81,7 +82,7 @@ pub struct Queues {
 /// The other (non-RT) ends of the loop's queues.
 pub struct Taps {
     /// Per-tick records.
-    pub records: HeapCons<Record>,
+    pub records: HeapCons<TickRecord>,
     /// Supervisor transitions.
     pub events: HeapCons<Event>,
     /// Commands to the loop.
@@ -93,7 +94,7 @@ impl Queues {
     pub fn new(records: usize, events: usize, commands: usize) -> (Queues, Taps) {
         use ringbuf::HeapRb;
         use ringbuf::traits::Split;
-        let (rp, rc) = HeapRb::<Record>::new(records).split();
+        let (rp, rc) = HeapRb::<TickRecord>::new(records).split();
         let (ep, ec) = HeapRb::<Event>::new(events).split();
         let (cp, cc) = HeapRb::<Command>::new(commands).split();
         (
@@ -110,10 +111,6 @@ impl Queues {
         )
     }
 }
-
-/// One tick's record (fixed size, `Copy`): the samples and the controller's
-/// internals, for the summary, telemetry and the recorder.
-pub type Record = TickRecord;
 
 /// Live figures for the status line: written by the RT thread with relaxed
 /// stores, read by anyone.
@@ -261,7 +258,7 @@ pub struct RtLoop<B: Bus> {
     cfg: LoopConfig,
     clock: Clock,
     e2e: E2eReceiver,
-    rec: HeapProd<Record>,
+    rec: HeapProd<TickRecord>,
     events: HeapProd<Event>,
     commands: HeapCons<Command>,
     live: Arc<Live>,

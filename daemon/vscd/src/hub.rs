@@ -76,7 +76,7 @@ use vsc_recorder::{
 use vsc_telemetry::harmonics::Window;
 use vsc_telemetry::{ParamsHandler, Publisher, PublisherStats, ZenohSettings};
 
-use crate::r#loop::{Event, Live, Record};
+use crate::r#loop::{Event, Live};
 use crate::params::{ParamsCore, command};
 use crate::supervisor::Command;
 
@@ -201,7 +201,7 @@ pub struct HubConfig {
 /// The consumer ends the hub drains.
 pub struct HubRings {
     /// Tick records.
-    pub records: HeapCons<Record>,
+    pub records: HeapCons<TickRecord>,
     /// Transitions.
     pub events: HeapCons<Event>,
     /// The RT loop's counters (`records_dropped`: the ring's losses).
@@ -212,7 +212,7 @@ pub struct HubRings {
 #[derive(Debug, Default)]
 pub struct HubReport {
     /// The newest raw ticks (at most `keep_records`).
-    pub records: Vec<Record>,
+    pub records: Vec<TickRecord>,
     /// The summary stream's figures (None: the hub did not drain).
     pub control: Option<crate::summary::ControlFigures>,
     /// The CSV file (None: off): rows written, or why it failed.
@@ -788,7 +788,7 @@ async fn drain(
     done: &AtomicBool,
     report: &mut HubReport,
 ) -> Seqs {
-    let mut kept: VecDeque<Record> = VecDeque::with_capacity(cfg.keep_records.min(1 << 18));
+    let mut kept: VecDeque<TickRecord> = VecDeque::with_capacity(cfg.keep_records.min(1 << 18));
     let mut stream = crate::summary::SummaryStream::new(cfg.summary.clone());
     let n = cfg.batch_samples.max(1);
     let mut batch: Vec<TickRecord> = Vec::with_capacity(n);
@@ -945,7 +945,7 @@ struct RingLosses {
 
 impl RingLosses {
     /// The gaps before record `r` (ring losses, then samples not ticked).
-    fn next(&mut self, r: &Record, live: &Live) -> [Option<GapMsg>; 2] {
+    fn next(&mut self, r: &TickRecord, live: &Live) -> [Option<GapMsg>; 2] {
         let Some((p, _)) = self.prev.replace((r.seq, r.t_ns)) else {
             return [None, None];
         };

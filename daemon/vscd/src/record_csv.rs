@@ -1,5 +1,5 @@
 //! The CSV `vscd --record FILE` writes and the tests read back: a header
-//! [`HEADER`] and one row per control tick ([`Record`]), floats in Rust's
+//! [`HEADER`] and one row per control tick ([`TickRecord`]), floats in Rust's
 //! shortest round-trip form, so a parsed value is bit for bit the one the
 //! daemon used. Writer and reader live side by side so the format cannot
 //! drift. The daemon writes the file as it runs ([`CsvSink`], on the hub
@@ -9,7 +9,7 @@ use std::fmt::Write as _;
 use std::io::Write as _;
 use std::path::Path;
 
-use crate::r#loop::Record;
+use crate::r#loop::TickRecord;
 
 /// The header line.
 pub const HEADER: &str = "seq,t_rx_ns,v_s,i_s,v_o,ip_ref,m,state";
@@ -31,7 +31,7 @@ pub enum RecordError {
 }
 
 /// One row of `r` (with its newline) appended to `text`.
-fn push_row(text: &mut String, r: &Record) {
+fn push_row(text: &mut String, r: &TickRecord) {
     let _ = writeln!(
         text,
         "{},{},{},{},{},{},{},{}",
@@ -40,7 +40,7 @@ fn push_row(text: &mut String, r: &Record) {
 }
 
 /// The whole file for `records`.
-pub fn to_csv(records: &[Record]) -> String {
+pub fn to_csv(records: &[TickRecord]) -> String {
     let mut text = String::with_capacity(64 * (records.len() + 1));
     text.push_str(HEADER);
     text.push('\n');
@@ -75,7 +75,7 @@ impl CsvSink {
     }
 
     /// Appends one row.
-    pub fn push(&mut self, r: &Record) {
+    pub fn push(&mut self, r: &TickRecord) {
         if self.error.is_some() {
             return;
         }
@@ -101,12 +101,12 @@ impl CsvSink {
     }
 }
 
-fn row(line: &str) -> Option<Record> {
+fn row(line: &str) -> Option<TickRecord> {
     let f: Vec<&str> = line.split(',').collect();
     if f.len() != 8 {
         return None;
     }
-    Some(Record {
+    Some(TickRecord {
         seq: f[0].parse().ok()?,
         t_ns: f[1].parse().ok()?,
         v_s: f[2].parse().ok()?,
@@ -115,12 +115,12 @@ fn row(line: &str) -> Option<Record> {
         ip_ref: f[5].parse().ok()?,
         m: f[6].parse().ok()?,
         state: f[7].parse().ok()?,
-        ..Record::default()
+        ..TickRecord::default()
     })
 }
 
 /// Parses a whole record file.
-pub fn parse(text: &str) -> Result<Vec<Record>, RecordError> {
+pub fn parse(text: &str) -> Result<Vec<TickRecord>, RecordError> {
     let mut lines = text.lines();
     let header = lines.next().unwrap_or_default();
     if header != HEADER {
@@ -143,7 +143,7 @@ mod tests {
 
     #[test]
     fn written_records_parse_back_bit_for_bit() {
-        let r = Record {
+        let r = TickRecord {
             seq: 7,
             t_ns: 123,
             v_s: 0.1 + 0.2,
@@ -152,7 +152,7 @@ mod tests {
             ip_ref: 0.25,
             m: -0.999969482421875,
             state: 3,
-            ..Record::default()
+            ..TickRecord::default()
         };
         let back = parse(&to_csv(&[r, r])).expect("valid");
         assert_eq!(back, vec![r, r]);
@@ -161,12 +161,12 @@ mod tests {
 
     #[test]
     fn the_sink_writes_what_to_csv_writes() {
-        let recs: Vec<Record> = (0..1000u64)
-            .map(|k| Record {
+        let recs: Vec<TickRecord> = (0..1000u64)
+            .map(|k| TickRecord {
                 seq: k,
                 v_o: 400.0 + (k as f64 * 0.37).sin(),
                 i_s: 0.1 * k as f64,
-                ..Record::default()
+                ..TickRecord::default()
             })
             .collect();
         let path = std::env::temp_dir().join(format!("vscd-csv-sink-{}.csv", std::process::id()));

@@ -40,7 +40,7 @@ use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use vsc_sim::metrics::{self, Harmonics, MovingAverage, StepMetrics, StepTracker};
 
 use crate::deadline::{DeadlineMonitor, Group, GroupStats, Stat};
-use crate::r#loop::{LoopOutcome, Record};
+use crate::r#loop::{LoopOutcome, TickRecord};
 use crate::timing::{DeadlineStats, GroupHistograms, Histogram};
 
 /// The settling band: +-0.5 % of Vo_ref (the one definition, vsc-control's).
@@ -232,7 +232,7 @@ impl SummaryStream {
     /// loop did not use (superseded, lost) are interpolated linearly
     /// between their neighbours, so time stays aligned; a record not newer
     /// than the last one is counted but not used.
-    pub fn push(&mut self, r: &Record) {
+    pub fn push(&mut self, r: &TickRecord) {
         self.records += 1;
         self.timing.push(r);
         if r.vo_ref.is_finite() && r.vo_ref > 0.0 {
@@ -1023,7 +1023,7 @@ mod tests {
         }
     }
 
-    fn stream(records: &[Record], plan: StreamPlan) -> ControlFigures {
+    fn stream(records: &[TickRecord], plan: StreamPlan) -> ControlFigures {
         let mut s = SummaryStream::new(plan);
         for r in records {
             s.push(r);
@@ -1045,7 +1045,7 @@ mod tests {
     /// 20 kHz, 50 Hz; v_o dips 10 V * exp(-t / 20 ms) at the connection
     /// (seq 4000) and rises 6 V * exp(-t / 30 ms) at the disconnection
     /// (seq 20 000); i_s has a 2 % third harmonic.
-    fn synthetic(n: u64) -> Vec<Record> {
+    fn synthetic(n: u64) -> Vec<TickRecord> {
         let dt = 5e-5;
         (0..n)
             .map(|k| {
@@ -1058,11 +1058,11 @@ mod tests {
                 if k >= 20_000 {
                     v += 6.0 * (-(t - 1.0) / 0.03).exp();
                 }
-                Record {
+                TickRecord {
                     seq: k,
                     v_o: v,
                     i_s: 6.0 * th.cos() + 0.12 * (3.0 * th).cos() + 0.03 * (5.0 * th).sin(),
-                    ..Record::default()
+                    ..TickRecord::default()
                 }
             })
             .collect()
@@ -1116,12 +1116,12 @@ mod tests {
     /// The batch computation the summary used before it streamed (the
     /// whole record kept, gaps interpolated, `metrics` over the arrays):
     /// the reference the stream must equal bit for bit.
-    fn batch(records: &[Record], p: &StreamPlan) -> ControlFigures {
+    fn batch(records: &[TickRecord], p: &StreamPlan) -> ControlFigures {
         let dt = p.dt;
         let steps = p.steps.applied();
         let first = records[0].seq;
         let (mut v_o, mut i_s) = (Vec::new(), Vec::new());
-        let mut prev: Option<&Record> = None;
+        let mut prev: Option<&TickRecord> = None;
         for r in records {
             if let Some(q) = prev {
                 if r.seq <= q.seq {
@@ -1198,9 +1198,9 @@ mod tests {
         // around 420 V, not around the configured 400 V (where v_o would
         // never be inside it).
         let dt = 5e-5;
-        let at_420: Vec<Record> = synthetic(24_000)
+        let at_420: Vec<TickRecord> = synthetic(24_000)
             .into_iter()
-            .map(|r| Record {
+            .map(|r| TickRecord {
                 v_o: r.v_o + 20.0,
                 vo_ref: 420.0,
                 ..r
@@ -1283,7 +1283,7 @@ mod tests {
         // whether the run is a second or ten minutes long.
         let mut s = SummaryStream::new(plan(5e-5, &PAPER_STEPS, true));
         let bound = 200 + 2 * WINDOW_CYCLES * 400;
-        let mut r = Record::default();
+        let mut r = TickRecord::default();
         for k in 0..12_000_000u64 {
             r.seq = k;
             r.v_o = 400.0 + (k % 400) as f64 * 1e-3;

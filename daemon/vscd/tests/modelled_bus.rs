@@ -163,7 +163,7 @@ fn lockstep_on_a_modelled_1_mbit_bus_only_slows_the_run() {
     // stage's steps after the daemon stopped are not compared: the
     // shutdown hold is timed on the wall clock).
     for (i, (x, y)) in a.iter().zip(b).enumerate() {
-        let key = |r: &vscd::r#loop::Record| (r.seq, r.v_s, r.i_s, r.v_o, r.m, r.ip_ref, r.pwm);
+        let key = |r: &vscd::r#loop::TickRecord| (r.seq, r.v_s, r.i_s, r.v_o, r.m, r.ip_ref, r.pwm);
         assert_eq!(key(x), key(y), "tick {i}");
     }
     // Each period waited for a Samples and a Duty frame on the wire.

@@ -26,7 +26,7 @@ use vsc_emu::{EmuClock, EmuConfig, EmuStats, Emulator};
 use vsc_plant::Load;
 use vsc_proto::{CanBase, DaemonState, Duty, EmuCommand, EmuFault, Faults, Message, MsgKind};
 use vscd::config::Settings;
-use vscd::r#loop::{Event, Live, LoopOutcome, Queues, Record, RtLoop, Taps};
+use vscd::r#loop::{Event, Live, LoopOutcome, Queues, RtLoop, Taps, TickRecord};
 use vscd::rt::Clock;
 use vscd::supervisor::Command;
 
@@ -48,7 +48,7 @@ pub struct SeenDuty {
 #[derive(Debug)]
 pub struct Observed {
     /// The daemon's per-tick records.
-    pub records: Vec<Record>,
+    pub records: Vec<TickRecord>,
     /// The supervisor's transitions.
     pub events: Vec<Event>,
     /// The loop's statistics.
