@@ -51,6 +51,10 @@ const PWM_TIMEOUT: Duration = Duration::from_millis(50);
 const SLACK: Duration = Duration::from_millis(150);
 /// The guest stall one unit of [`Timing::scale`] stands for.
 const STALL_UNIT: Duration = Duration::from_millis(15);
+/// How long [`Timing::probe`] watches the guest. Under a loaded host the
+/// longest stalls come every second or two: a 0.4 s probe saw 33-55 ms
+/// where the run then met more than 200 ms.
+const PROBE_FOR: Duration = Duration::from_millis(2000);
 
 /// What the guest can hold at the start of a test. Under TCG on a busy host
 /// the whole guest stalls for tens to hundreds of ms: a 100 ms CAN timeout
@@ -59,7 +63,7 @@ const STALL_UNIT: Duration = Duration::from_millis(15);
 /// spinning, as the lockstep pair keeps both vCPUs busy: an idle guest's
 /// vCPU threads sleep, and a host scheduler wakes sleepers first, so an
 /// idle probe sees a few ms where the busy run sees a hundred), as the
-/// longest overshoot of 400 sleeps of 1 ms, and scales the
+/// longest overshoot of 1 ms sleeps over [`PROBE_FOR`], and scales the
 /// timeouts it configures and the bounds it asserts by `scale` = that stall
 /// in units of [`STALL_UNIT`] (1 on a quiet guest, at most 20), and adds the
 /// stall itself to every wall-clock bound: the bound is the configured
@@ -84,7 +88,8 @@ impl Timing {
             })
             .collect();
         let mut stall = Duration::ZERO;
-        for _ in 0..400 {
+        let start = Instant::now();
+        while start.elapsed() < PROBE_FOR {
             let t0 = Instant::now();
             std::thread::sleep(Duration::from_millis(1));
             stall = stall.max(t0.elapsed().saturating_sub(Duration::from_millis(1)));
@@ -125,8 +130,15 @@ impl Timing {
 enum Watchdog {
     /// [`PWM_TIMEOUT`] scaled by the test's [`Timing`].
     Scaled,
-    /// Exactly this (a test whose fault needs a short watchdog).
-    Exactly(Duration),
+    /// A test whose fault needs its own watchdog and lockstep answer wait
+    /// (the ratio of the two is what it tests): both as on a quiet guest,
+    /// scaled by the test's [`Timing`].
+    Lockstep {
+        /// The PWM watchdog on a quiet guest.
+        pwm: Duration,
+        /// `vsc-emu --answer-wait-ms` on a quiet guest.
+        answer_wait: Duration,
+    },
 }
 
 fn bin(var: &str) -> PathBuf {
@@ -418,11 +430,17 @@ fn start_pair_in(
     let (dir, cfg) = setup_in(test, base, cfg_extra, topology, &t);
     let w = Watcher::open(base);
     let vscd = start_vscd(&dir, &cfg);
+    let mut args: Vec<String> = emu_args.iter().map(|a| a.to_string()).collect();
     let pwm = match pwm_timeout {
         Watchdog::Scaled => t.pwm_timeout(),
-        Watchdog::Exactly(d) => d,
+        Watchdog::Lockstep { pwm, answer_wait } => {
+            let wait = answer_wait * t.scale;
+            args.extend(["--answer-wait-ms".into(), wait.as_millis().to_string()]);
+            pwm * t.scale
+        }
     };
-    let emu = start_emu(&dir, &cfg, base, pwm, emu_args);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let emu = start_emu(&dir, &cfg, base, pwm, &args);
     (dir, w, vscd, emu, t)
 }
 
@@ -559,7 +577,8 @@ fn stage_killed_the_daemon_trips_on_its_can_timeout_and_holds_pwm_off() {
 }
 
 /// Runs the pair with `inject` on the stage (PWM watchdog `pwm_ms`, lockstep
-/// answer wait `wait_ms`) and returns the daemon's first Fault status and
+/// answer wait `wait_ms`, both on a quiet guest: scaled by the probed
+/// [`Timing`]) and returns the daemon's first Fault status and
 /// whether any enabled Duty followed it. The trip must not come before the
 /// injection at sample 12 000 (0.6 s): vscd's event log stamps a trip with
 /// the newest sample it received, 11 999 for a timeout that the withheld or
@@ -572,13 +591,15 @@ fn injected(
     pwm_ms: u64,
     wait_ms: u64,
 ) -> (Faults, bool, String) {
-    let wait = wait_ms.to_string();
     let (_dir, mut w, mut vscd, mut emu, _t) = start_pair(
         test,
         base,
         cfg_extra,
-        Watchdog::Exactly(Duration::from_millis(pwm_ms)),
-        &["--inject", inject, "--answer-wait-ms", &wait],
+        Watchdog::Lockstep {
+            pwm: Duration::from_millis(pwm_ms),
+            answer_wait: Duration::from_millis(wait_ms),
+        },
+        &["--inject", inject],
     );
     let mut tripped = None;
     let mut enabled_after = false;
@@ -654,9 +675,10 @@ fn a_stage_bus_off_trips_the_daemon_without_overvoltage() {
     // watchdog, and reports the bus-off when it is back: the daemon trips
     // on that report or on its CAN timeout, whichever comes first.
     // Stage watchdog 2 ms: 40 withheld periods (Ts each) of held duty, while
-    // a sent but unanswered sample counts the full 50 ms wait (so a slow
-    // answer under TCG does not fire it).
-    let (faults, enabled_after, err) = injected("busoff", 0x3c0, "", "bus_off:400@0.6", 2, 50);
+    // a sent but unanswered sample counts the full 500 ms wait: a slow
+    // answer under TCG does not fire it (a loaded host stalled the guest
+    // past 200 ms in the middle of a run whose probe saw 55 ms).
+    let (faults, enabled_after, err) = injected("busoff", 0x3c0, "", "bus_off:400@0.6", 2, 500);
     assert!(
         !faults.is_empty() && (Faults::CAN_TIMEOUT | Faults::STAGE_FAULT).contains(faults),
         "{faults:?}\n{err}"
