@@ -2,7 +2,7 @@
 //! (`proto/SAMPLE_BATCH.md`) name the same state wire values and fault bits
 //! as the Rust types, and the same header and record layouts as
 //! `telemetry::batch`: the tables cannot drift apart. (That the decoder
-//! reads what the daemon sends is `daemon/vscd/tests/python_late_joiner.rs`.)
+//! reads what the daemon sends is `daemon/vscd/tests/zenoh/python_late_joiner.rs`.)
 
 use vsc_payload::batch;
 use vsc_proto::{DaemonState, Faults};

@@ -126,7 +126,7 @@ fn test() -> Result<()> {
         graph.len()
     );
     units::verify(&workspace_root())?;
-    // The lab-config test (daemon/telemetry/tests/lab_config.rs) makes its
+    // The lab-config test (daemon/telemetry/tests/zenoh/lab_config.rs) makes its
     // throwaway TLS certificates with the openssl CLI.
     ensure_tool(
         "openssl",

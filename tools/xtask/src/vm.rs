@@ -322,16 +322,18 @@ pub fn build_test_binaries(
 ) -> Result<Vec<TestBinary>> {
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
     let mut cmd = Command::new(cargo);
-    cmd.current_dir(&opts.root)
-        .args([
-            "test",
-            "--no-run",
-            "--message-format=json-render-diagnostics",
-            "-p",
-        ])
-        .arg(package);
+    // `--workspace`, as the test step builds: with `-p PACKAGE` cargo
+    // resolves that package's features alone and rebuilt zenoh, tokio and
+    // the rest a second time. `PACKAGE/FEATURE` changes only the package.
+    cmd.current_dir(&opts.root).args([
+        "test",
+        "--workspace",
+        "--no-run",
+        "--message-format=json-render-diagnostics",
+    ]);
     if !features.is_empty() {
-        cmd.arg("--features").arg(features.join(","));
+        let qualified: Vec<String> = features.iter().map(|f| format!("{package}/{f}")).collect();
+        cmd.arg("--features").arg(qualified.join(","));
     }
     let mut child = cmd
         .stdout(Stdio::piped())
@@ -344,7 +346,11 @@ pub fn build_test_binaries(
         let Ok(msg) = serde_json::from_str::<serde_json::Value>(&line) else {
             continue;
         };
-        if let Some(b) = test_binary_from_message(&msg) {
+        let ours = msg
+            .get("package_id")
+            .and_then(|p| p.as_str())
+            .is_some_and(|p| package_id_names(p, package));
+        if let Some(b) = test_binary_from_message(&msg).filter(|_| ours) {
             bins.push(b);
         }
     }

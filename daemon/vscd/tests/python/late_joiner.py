@@ -1,4 +1,4 @@
-"""A zenoh subscriber nobody in vsc-hil wrote, for `tests/python_late_joiner.rs`:
+"""A zenoh subscriber nobody in vsc-hil wrote, for `tests/zenoh/python_late_joiner.rs`:
 eclipse-zenoh from PyPI and the reference batch decoder `proto/python/vsc_batch.py`
 (no Rust of the project).
 

@@ -19,6 +19,7 @@
 //! creates (`cargo xtask clients`: `<target>/clients/py`): without it this
 //! test fails, it never skips.
 
+use crate::{SERIAL, free_port};
 use std::io::{BufRead, BufReader, Read};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
@@ -27,11 +28,6 @@ use std::time::{Duration, Instant};
 use serde_json::Value;
 
 const RIG: &str = "py-late";
-
-fn free_port() -> u16 {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").expect("bind 127.0.0.1:0");
-    l.local_addr().expect("addr").port()
-}
 
 /// The clients' venv interpreter (`cargo xtask clients`):
 /// `<target>/clients/py/bin/python`.
@@ -65,7 +61,7 @@ fn config(py_port: u16, own_port: u16) -> PathBuf {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config");
     let mut text = std::fs::read_to_string(root.join("example2.toml")).expect("example2.toml");
     text.push_str(&format!(
-        "\n# --- appended by daemon/vscd/tests/python_late_joiner.rs ---\n[daemon]\nrig_id = \"{RIG}\"\nduration_s = 1.2\nconnect_s = 0.8\ndisconnect_s = 1.0\nstatus_hz = 0.0\n\n[rt]\npriority = 0\nmlockall = false\ncpu_dma_latency_zero = false\n\n[telemetry]\nrequired = true\nlisten = [\"tcp/127.0.0.1:{own_port}\"]\nconnect = [\"tcp/127.0.0.1:{py_port}\"]\n"
+        "\n# --- appended by daemon/vscd/tests/zenoh/python_late_joiner.rs ---\n[daemon]\nrig_id = \"{RIG}\"\nduration_s = 1.2\nconnect_s = 0.8\ndisconnect_s = 1.0\nstatus_hz = 0.0\n\n[rt]\npriority = 0\nmlockall = false\ncpu_dma_latency_zero = false\n\n[telemetry]\nrequired = true\nlisten = [\"tcp/127.0.0.1:{own_port}\"]\nconnect = [\"tcp/127.0.0.1:{py_port}\"]\n"
     ));
     let path = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("vscd-python-late-joiner.toml");
     std::fs::write(&path, text).expect("config");
@@ -86,6 +82,7 @@ fn figure_after(text: &str, prefix: &str) -> u64 {
 
 #[test]
 fn a_python_subscriber_started_before_the_daemon_sees_every_batch_and_the_first_event() {
+    let _one = SERIAL.blocking_lock();
     let t_start = Instant::now();
     let (py_port, own_port) = (free_port(), free_port());
     let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python/late_joiner.py");

@@ -9,6 +9,7 @@
 //! The `vsc` binary is taken from beside `vscd` in the target folder: `cargo
 //! test --workspace` (the README's `cargo xtask test`) builds both.
 
+use crate::{SERIAL, free_port};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -16,11 +17,6 @@ use std::time::{Duration, Instant};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use vsc_telemetry::{Client, Router, ZenohSettings};
-
-fn free_port() -> u16 {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").expect("bind 127.0.0.1:0");
-    l.local_addr().expect("addr").port()
-}
 
 fn tmp(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name)
@@ -50,7 +46,7 @@ fn rig(id: &str, router: &str) -> Guard {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config");
     let mut text = std::fs::read_to_string(root.join("example2.toml")).expect("example2.toml");
     text.push_str(&format!(
-        "\n# --- appended by daemon/vscd/tests/fleet.rs ---\n[daemon]\nrig_id = \"{id}\"\nduration_s = 600.0\nconnect_s = 0.5\ndisconnect_s = 500.0\nstatus_hz = 0.0\n\n[rt]\npriority = 0\nmlockall = false\ncpu_dma_latency_zero = false\n\n[telemetry]\nrequired = true\nmode = \"client\"\nconnect = [\"{router}\"]\n"
+        "\n# --- appended by daemon/vscd/tests/zenoh/fleet.rs ---\n[daemon]\nrig_id = \"{id}\"\nduration_s = 600.0\nconnect_s = 0.5\ndisconnect_s = 500.0\nstatus_hz = 0.0\n\n[rt]\npriority = 0\nmlockall = false\ncpu_dma_latency_zero = false\n\n[telemetry]\nrequired = true\nmode = \"client\"\nconnect = [\"{router}\"]\n"
     ));
     let cfg = tmp(&format!("vscd-fleet-{id}.toml"));
     std::fs::write(&cfg, text).expect("config");
@@ -76,6 +72,7 @@ fn vsc_bin() -> PathBuf {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn one_monitor_sees_two_rigs_through_a_router() {
+    let _one = SERIAL.lock().await;
     let ep = format!("tcp/127.0.0.1:{}", free_port());
     let router = Router::start(std::slice::from_ref(&ep))
         .await

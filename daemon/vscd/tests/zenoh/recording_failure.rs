@@ -15,8 +15,8 @@
 //! - the file holds the ticks before the failure, consecutive from 0, and
 //!   reads (`complete == false`) or recovers.
 
-#[path = "support/peer.rs"]
-mod peer;
+use crate::peer;
+use crate::{SERIAL, free_port};
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -29,9 +29,6 @@ use vscd::emulate::{self, EmulateOptions, EmulateReport};
 use vscd::session::Signals;
 use vscd::{EXIT_RECORDING_FAILED, RunEnd};
 
-/// One run at a time on a 2-core machine.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
 /// The "disk" is full after this many bytes of the run's files.
 const FAIL_AFTER: u64 = 1_500_000;
 /// Plant time of each run \[s\].
@@ -41,11 +38,6 @@ fn tmp(name: &str) -> PathBuf {
     let p = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
     let _ = std::fs::remove_dir_all(&p);
     p
-}
-
-fn free_port() -> u16 {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").expect("bind 127.0.0.1:0");
-    l.local_addr().expect("addr").port()
 }
 
 fn settings(dir: &Path, required: bool, port: Option<u16>) -> vscd::config::Settings {
@@ -178,7 +170,7 @@ fn check_failed_run(r: &EmulateReport, dir: &Path, required: bool) {
 
 #[test]
 fn a_full_disk_is_an_event_a_summary_field_and_exit_code_5() {
-    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = SERIAL.blocking_lock();
     let dir = tmp("recfail-required");
     let port = free_port();
     let s = settings(&dir, true, Some(port));
@@ -246,7 +238,7 @@ fn a_full_disk_is_an_event_a_summary_field_and_exit_code_5() {
 
 #[test]
 fn with_record_required_false_the_run_exits_0_and_the_failure_is_still_reported() {
-    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = SERIAL.blocking_lock();
     let dir = tmp("recfail-optional");
     let s = settings(&dir, false, None);
     let r = run(&s);
@@ -260,7 +252,7 @@ fn with_record_required_false_the_run_exits_0_and_the_failure_is_still_reported(
 
 #[test]
 fn a_recording_that_does_not_fail_ends_clean() {
-    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = SERIAL.blocking_lock();
     let dir = tmp("recfail-none");
     let s = settings(&dir, true, None);
     let opts = EmulateOptions {

@@ -2,7 +2,7 @@
 //! (client, subscribed to every rig): the monitor sees the state messages
 //! and events of both, and reaches each rig's params through the router.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 use std::sync::Arc;

@@ -5,7 +5,7 @@
 //! even when it also arrives live), zenoh timestamps on the puts, and the
 //! per-kind counters (`batch_seq`, `msg_seq`).
 
-mod common;
+use crate::common;
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};

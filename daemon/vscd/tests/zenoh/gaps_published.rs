@@ -19,6 +19,7 @@
 //!   daemon declared dropped: received + declared = made, every declared
 //!   range holds at least its count of batch numbers not received.
 
+use crate::{SERIAL, free_port};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::PathBuf;
 use std::time::Duration;
@@ -30,11 +31,6 @@ use vscd::emulate::{self, EmulateOptions};
 use vscd::session::Signals;
 
 const RIG: &str = "gaps-rig";
-
-fn free_port() -> u16 {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").expect("bind 127.0.0.1:0");
-    l.local_addr().expect("addr").port()
-}
 
 fn settings(dir: &std::path::Path, ep: &str) -> vscd::config::Settings {
     let mut s = vscd::config::example2().expect("embedded example 2 (full, 20 kHz) is valid");
@@ -74,6 +70,7 @@ struct Seen {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn real_time_drops_are_published_as_gaps_that_add_up_to_the_drop_counters() {
+    let _one = SERIAL.lock().await;
     let ep = format!("tcp/127.0.0.1:{}", free_port());
     let router = Router::start(std::slice::from_ref(&ep))
         .await

@@ -31,7 +31,7 @@
 //! (refusing it without `allow_non_loopback`), whose listen endpoint and
 //! zenoh file agree with the JSON5 example.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

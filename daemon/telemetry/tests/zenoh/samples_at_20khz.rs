@@ -3,7 +3,7 @@
 //! loopback port) to a client on a second session connected over TCP.
 //! At least 99.9 % of the batches must arrive, each intact.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeSet;
 use std::sync::Arc;

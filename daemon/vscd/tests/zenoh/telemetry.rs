@@ -4,7 +4,7 @@
 //! trips the overcurrent protection whenever the daemon is stalled for a
 //! millisecond (the stage holds the duty); lockstep runs at 25-100 kHz here,
 //! faster than the rig's 20 kHz. (The real-time 20 kHz pace itself is
-//! tested on the publisher in `daemon/telemetry/tests/samples_at_20khz.rs`.)
+//! tested on the publisher in `daemon/telemetry/tests/zenoh/samples_at_20khz.rs`.)
 //! - a subscriber receives >= 99.9 % of the sample batches over >= 10 s
 //!   (lost batches counted from the gaps in the records' sequence numbers: a
 //!   batch is 100 consecutive ticks);
@@ -18,6 +18,7 @@
 //! - a daemon killed with SIGKILL leaves an MCAP file from which
 //!   `vsc_recorder::recover` gets back all but the last ~1 s.
 
+use crate::{SERIAL, free_port};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -27,14 +28,6 @@ use nix::unistd::Pid;
 use vsc_telemetry::{Client, Incoming, ZenohSettings};
 
 const Q: Duration = Duration::from_secs(3);
-
-/// One run at a time on a 2-core machine.
-static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
-
-fn free_port() -> u16 {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").expect("bind 127.0.0.1:0");
-    l.local_addr().expect("addr").port()
-}
 
 fn tmp(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name)
@@ -46,7 +39,7 @@ fn config(tag: &str, rig: &str, port: u16, duration_s: f64) -> PathBuf {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config");
     let mut text = std::fs::read_to_string(root.join("example2.toml")).expect("example2.toml");
     text.push_str(&format!(
-        "\n# --- appended by daemon/vscd/tests/telemetry.rs ---\n[daemon]\nrig_id = \"{rig}\"\nduration_s = {duration_s}\nconnect_s = 0.8\ndisconnect_s = {}\nstatus_hz = 0.0\n\n[rt]\npriority = 0\nmlockall = false\ncpu_dma_latency_zero = false\n\n[telemetry]\nrequired = true\nlisten = [\"tcp/127.0.0.1:{port}\"]\n\n[remote]\nallow_set = true\n",
+        "\n# --- appended by daemon/vscd/tests/zenoh/telemetry.rs ---\n[daemon]\nrig_id = \"{rig}\"\nduration_s = {duration_s}\nconnect_s = 0.8\ndisconnect_s = {}\nstatus_hz = 0.0\n\n[rt]\npriority = 0\nmlockall = false\ncpu_dma_latency_zero = false\n\n[telemetry]\nrequired = true\nlisten = [\"tcp/127.0.0.1:{port}\"]\n\n[remote]\nallow_set = true\n",
         duration_s - 1.0
     ));
     let path = tmp(&format!("vscd-telemetry-{tag}.toml"));

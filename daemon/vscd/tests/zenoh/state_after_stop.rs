@@ -9,8 +9,8 @@
 //! - the end of a run: the last state message (zenoh and the MCAP file's
 //!   `/state`) says `shutdown`.
 
-#[path = "support/peer.rs"]
-mod peer;
+use crate::peer;
+use crate::{SERIAL, free_port};
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -21,20 +21,12 @@ use vsc_telemetry::Incoming;
 use vscd::emulate::{self, EmulateOptions};
 use vscd::session::Signals;
 
-/// One run at a time on a 2-core machine.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
 const Q: Duration = Duration::from_secs(5);
 
 fn tmp(name: &str) -> PathBuf {
     let p = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
     let _ = std::fs::remove_dir_all(&p);
     p
-}
-
-fn free_port() -> u16 {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").expect("bind 127.0.0.1:0");
-    l.local_addr().expect("addr").port()
 }
 
 fn settings(port: Option<u16>, duration_s: f64) -> vscd::config::Settings {
@@ -66,7 +58,7 @@ fn lockstep() -> EmulateOptions {
 
 #[test]
 fn after_a_remote_stop_the_state_messages_say_shutdown_and_the_sagging_bus() {
-    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = SERIAL.blocking_lock();
     let port = free_port();
     let s = settings(Some(port), 8.0);
     let rig = s.file.daemon.rig_id.clone();
@@ -163,7 +155,7 @@ fn after_a_remote_stop_the_state_messages_say_shutdown_and_the_sagging_bus() {
 
 #[test]
 fn the_last_state_message_of_a_run_says_shutdown() {
-    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = SERIAL.blocking_lock();
     let dir = tmp("stopstate-mcap");
     let mut s = settings(None, 2.4);
     s.file.daemon.disconnect_s = 1.6;

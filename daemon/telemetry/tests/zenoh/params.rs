@@ -5,7 +5,7 @@
 //! unknown one refused), the first version's `?set` / `?cmd=` selectors
 //! refused with the new keys named, and a rig nobody answers for.
 
-mod common;
+use crate::common;
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
