@@ -186,7 +186,11 @@ mod tests {
         assert_eq!(e.stats.duty_ok, 1, "{:?}", e.stats);
         assert_eq!(e.unanswered_ns, 0);
         // The answer's duty, to the wire's step (int16 / 32767).
-        assert!((e.pending.m - 0.25).abs() <= 0.5 / 32767.0, "{}", e.pending.m);
+        assert!(
+            (e.pending.m - 0.25).abs() <= 0.5 / 32767.0,
+            "{}",
+            e.pending.m
+        );
         // 19 more silent periods stay under the 1 ms.
         for _ in 0..19 {
             e.unanswered(e.ts_ns);
