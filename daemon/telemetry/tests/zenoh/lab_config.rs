@@ -556,68 +556,70 @@ async fn run(pki: &Path, default_allow: bool) -> Observed {
     }
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_lab_example_runs_over_mtls_with_its_acl() {
-    let pki = make_pki();
+#[test]
+fn the_lab_example_runs_over_mtls_with_its_acl() {
+    crate::serial(async {
+        let pki = make_pki();
 
-    // mTLS: no certificate, or one the lab CA did not sign, gives no
-    // session at all (the rig listens on TLS only).
-    {
-        let ep = common::free_endpoint().replacen("tcp/", "tls/", 1);
-        let s = ZenohSettings {
-            mode: Mode::Peer,
-            listen: Vec::new(),
-            connect: Vec::new(),
-            config_file: Some(rig_file(&pki, &ep, false)),
-        };
-        let publisher = Publisher::open(
-            &s,
-            RIG,
-            Arc::new(common::FakeHandler::new()),
-            &run_info(RIG),
-        )
-        .await
-        .unwrap();
-        for cert in [None, Some("rogue-desk")] {
-            let r = open_tool(tool_file(&pki, cert), &ep).await;
-            let e = r.err().unwrap_or_else(|| panic!("{cert:?} got a session"));
-            assert!(matches!(e, TelemetryError::Open(_)), "{cert:?}: {e}");
-            println!("client {cert:?} refused: {e}");
-        }
-        // A lab certificate connects on the same endpoint.
-        let desk = open_tool(tool_file(&pki, Some("desk-1")), &ep)
+        // mTLS: no certificate, or one the lab CA did not sign, gives no
+        // session at all (the rig listens on TLS only).
+        {
+            let ep = common::free_endpoint().replacen("tcp/", "tls/", 1);
+            let s = ZenohSettings {
+                mode: Mode::Peer,
+                listen: Vec::new(),
+                connect: Vec::new(),
+                config_file: Some(rig_file(&pki, &ep, false)),
+            };
+            let publisher = Publisher::open(
+                &s,
+                RIG,
+                Arc::new(common::FakeHandler::new()),
+                &run_info(RIG),
+            )
             .await
             .unwrap();
-        desk.close().await.unwrap();
-        publisher.close().await.unwrap();
-    }
+            for cert in [None, Some("rogue-desk")] {
+                let r = open_tool(tool_file(&pki, cert), &ep).await;
+                let e = r.err().unwrap_or_else(|| panic!("{cert:?} got a session"));
+                assert!(matches!(e, TelemetryError::Open(_)), "{cert:?}: {e}");
+                println!("client {cert:?} refused: {e}");
+            }
+            // A lab certificate connects on the same endpoint.
+            let desk = open_tool(tool_file(&pki, Some("desk-1")), &ep)
+                .await
+                .unwrap();
+            desk.close().await.unwrap();
+            publisher.close().await.unwrap();
+        }
 
-    let deny = run(&pki, false).await;
-    assert!(deny.desk.every_topic(5), "{:?}", deny.desk);
-    assert!(
-        deny.desk.alive >= 1 && deny.desk.runs >= 1,
-        "{:?}",
-        deny.desk
-    );
-    assert_eq!(deny.guest.total(), 0, "guest got {:?}", deny.guest);
-    assert!(!deny.guest_params, "guest got the params");
-    assert!(!deny.desk_set_reached, "a desk's set reached the rig");
-    assert!(!deny.desk_stop_reached, "a desk's stop reached the rig");
-    assert_eq!(deny.spoofs_at_daemon, 0, "a desk's put reached the daemon");
-    assert_eq!(deny.locals_at_daemon, 1);
-    assert!(!deny.fake_rig_answered, "a desk's queryable was reachable");
+        let deny = run(&pki, false).await;
+        assert!(deny.desk.every_topic(5), "{:?}", deny.desk);
+        assert!(
+            deny.desk.alive >= 1 && deny.desk.runs >= 1,
+            "{:?}",
+            deny.desk
+        );
+        assert_eq!(deny.guest.total(), 0, "guest got {:?}", deny.guest);
+        assert!(!deny.guest_params, "guest got the params");
+        assert!(!deny.desk_set_reached, "a desk's set reached the rig");
+        assert!(!deny.desk_stop_reached, "a desk's stop reached the rig");
+        assert_eq!(deny.spoofs_at_daemon, 0, "a desk's put reached the daemon");
+        assert_eq!(deny.locals_at_daemon, 1);
+        assert!(!deny.fake_rig_answered, "a desk's queryable was reachable");
 
-    // Control: the same file with default allow lets every probe through.
-    let allow = run(&pki, true).await;
-    assert!(allow.desk.every_topic(5), "{:?}", allow.desk);
-    assert!(allow.guest.every_topic(1), "guest got {:?}", allow.guest);
-    assert!(allow.guest_params);
-    assert!(allow.desk_set_reached && allow.desk_stop_reached);
-    assert_eq!(allow.spoofs_at_daemon, 40);
-    assert_eq!(allow.locals_at_daemon, 1);
-    assert!(allow.fake_rig_answered);
+        // Control: the same file with default allow lets every probe through.
+        let allow = run(&pki, true).await;
+        assert!(allow.desk.every_topic(5), "{:?}", allow.desk);
+        assert!(allow.guest.every_topic(1), "guest got {:?}", allow.guest);
+        assert!(allow.guest_params);
+        assert!(allow.desk_set_reached && allow.desk_stop_reached);
+        assert_eq!(allow.spoofs_at_daemon, 40);
+        assert_eq!(allow.locals_at_daemon, 1);
+        assert!(allow.fake_rig_answered);
 
-    std::fs::remove_dir_all(&pki).unwrap();
+        std::fs::remove_dir_all(&pki).unwrap();
+    });
 }
 
 #[test]

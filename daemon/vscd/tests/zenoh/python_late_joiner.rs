@@ -19,7 +19,7 @@
 //! creates (`cargo xtask clients`: `<target>/clients/py`): without it this
 //! test fails, it never skips.
 
-use crate::{SERIAL, free_port};
+use crate::free_port;
 use std::io::{BufRead, BufReader, Read};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
@@ -82,7 +82,7 @@ fn figure_after(text: &str, prefix: &str) -> u64 {
 
 #[test]
 fn a_python_subscriber_started_before_the_daemon_sees_every_batch_and_the_first_event() {
-    let _one = SERIAL.blocking_lock();
+    let _one = crate::serial_lock();
     let t_start = Instant::now();
     let (py_port, own_port) = (free_port(), free_port());
     let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python/late_joiner.py");

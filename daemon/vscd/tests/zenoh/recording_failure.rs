@@ -15,8 +15,8 @@
 //! - the file holds the ticks before the failure, consecutive from 0, and
 //!   reads (`complete == false`) or recovers.
 
+use crate::free_port;
 use crate::peer;
-use crate::{SERIAL, free_port};
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -170,7 +170,7 @@ fn check_failed_run(r: &EmulateReport, dir: &Path, required: bool) {
 
 #[test]
 fn a_full_disk_is_an_event_a_summary_field_and_exit_code_5() {
-    let _one = SERIAL.blocking_lock();
+    let _one = crate::serial_lock();
     let dir = tmp("recfail-required");
     let port = free_port();
     let s = settings(&dir, true, Some(port));
@@ -238,7 +238,7 @@ fn a_full_disk_is_an_event_a_summary_field_and_exit_code_5() {
 
 #[test]
 fn with_record_required_false_the_run_exits_0_and_the_failure_is_still_reported() {
-    let _one = SERIAL.blocking_lock();
+    let _one = crate::serial_lock();
     let dir = tmp("recfail-optional");
     let s = settings(&dir, false, None);
     let r = run(&s);
@@ -252,7 +252,7 @@ fn with_record_required_false_the_run_exits_0_and_the_failure_is_still_reported(
 
 #[test]
 fn a_recording_that_does_not_fail_ends_clean() {
-    let _one = SERIAL.blocking_lock();
+    let _one = crate::serial_lock();
     let dir = tmp("recfail-none");
     let s = settings(&dir, true, None);
     let opts = EmulateOptions {

@@ -9,8 +9,8 @@
 //! - the end of a run: the last state message (zenoh and the MCAP file's
 //!   `/state`) says `shutdown`.
 
+use crate::free_port;
 use crate::peer;
-use crate::{SERIAL, free_port};
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -58,7 +58,7 @@ fn lockstep() -> EmulateOptions {
 
 #[test]
 fn after_a_remote_stop_the_state_messages_say_shutdown_and_the_sagging_bus() {
-    let _one = SERIAL.blocking_lock();
+    let _one = crate::serial_lock();
     let port = free_port();
     let s = settings(Some(port), 8.0);
     let rig = s.file.daemon.rig_id.clone();
@@ -155,7 +155,7 @@ fn after_a_remote_stop_the_state_messages_say_shutdown_and_the_sagging_bus() {
 
 #[test]
 fn the_last_state_message_of_a_run_says_shutdown() {
-    let _one = SERIAL.blocking_lock();
+    let _one = crate::serial_lock();
     let dir = tmp("stopstate-mcap");
     let mut s = settings(None, 2.4);
     s.file.daemon.disconnect_s = 1.6;

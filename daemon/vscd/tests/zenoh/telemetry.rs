@@ -18,7 +18,7 @@
 //! - a daemon killed with SIGKILL leaves an MCAP file from which
 //!   `vsc_recorder::recover` gets back all but the last ~1 s.
 
-use crate::{SERIAL, free_port};
+use crate::free_port;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -183,267 +183,271 @@ fn figure_after(text: &str, prefix: &str) -> u64 {
         .unwrap_or_else(|| panic!("no number after {prefix:?} in:\n{text}"))
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn telemetry_params_and_the_mcap_file_of_a_run() {
-    let _one = SERIAL.lock().await;
-    let port = free_port();
-    let rig = "tele-run";
-    let cfg = config("run", rig, port, 600.0);
-    let (mcap, err) = (
-        tmp("vscd-telemetry-run-mcap"),
-        tmp("vscd-telemetry-run.err"),
-    );
-    let child = start(&cfg, &mcap, &err);
-    let c = client(port, &err).await;
-    let mut feed = c.subscribe(Some(rig)).await.expect("subscribe");
-    wait_up(&c, rig, &err).await;
+#[test]
+fn telemetry_params_and_the_mcap_file_of_a_run() {
+    crate::serial(async {
+        let port = free_port();
+        let rig = "tele-run";
+        let cfg = config("run", rig, port, 600.0);
+        let (mcap, err) = (
+            tmp("vscd-telemetry-run-mcap"),
+            tmp("vscd-telemetry-run.err"),
+        );
+        let child = start(&cfg, &mcap, &err);
+        let c = client(port, &err).await;
+        let mut feed = c.subscribe(Some(rig)).await.expect("subscribe");
+        wait_up(&c, rig, &err).await;
 
-    // Params: the configured design (example 2: improved, 45 deg, 2 % I3).
-    let p0 = c.params_get(rig, Q).await.expect("get");
-    assert!(p0.params.set_allowed);
-    assert_eq!(
-        (p0.params.vo_ref_v, p0.params.scheme.as_str()),
-        (400.0, "improved")
-    );
-    // Refused: out of bounds (360..=440 by default), wrong type, unknown key.
-    for (req, needle) in [
-        (r#"{"vo_ref_v": 470}"#, "360 ..= 440"),
-        (r#"{"vo_ref_v": "high"}"#, "bad request"),
-        (r#"{"kp": 2.0}"#, "unknown field"),
-        (
-            r#"{"q_ref_var": 500, "target_i3_percent": 40}"#,
-            "target_i3_percent",
-        ),
-    ] {
-        // A refusal is a zenoh error reply with the reason.
-        match c.params_set(rig, req, Q).await {
-            Err(vsc_telemetry::TelemetryError::Refused { key, reason }) => {
-                assert_eq!(key, format!("vsc/{rig}/params/set"));
-                assert!(reason.contains(needle), "{req}: {reason}");
+        // Params: the configured design (example 2: improved, 45 deg, 2 % I3).
+        let p0 = c.params_get(rig, Q).await.expect("get");
+        assert!(p0.params.set_allowed);
+        assert_eq!(
+            (p0.params.vo_ref_v, p0.params.scheme.as_str()),
+            (400.0, "improved")
+        );
+        // Refused: out of bounds (360..=440 by default), wrong type, unknown key.
+        for (req, needle) in [
+            (r#"{"vo_ref_v": 470}"#, "360 ..= 440"),
+            (r#"{"vo_ref_v": "high"}"#, "bad request"),
+            (r#"{"kp": 2.0}"#, "unknown field"),
+            (
+                r#"{"q_ref_var": 500, "target_i3_percent": 40}"#,
+                "target_i3_percent",
+            ),
+        ] {
+            // A refusal is a zenoh error reply with the reason.
+            match c.params_set(rig, req, Q).await {
+                Err(vsc_telemetry::TelemetryError::Refused { key, reason }) => {
+                    assert_eq!(key, format!("vsc/{rig}/params/set"));
+                    assert!(reason.contains(needle), "{req}: {reason}");
+                }
+                other => panic!("{req}: {other:?}"),
             }
-            other => panic!("{req}: {other:?}"),
         }
-    }
-    match c.command(rig, "reboot", Q).await {
-        Err(vsc_telemetry::TelemetryError::Refused { reason, .. }) => {
-            assert!(reason.contains("reboot"), "{reason}")
+        match c.command(rig, "reboot", Q).await {
+            Err(vsc_telemetry::TelemetryError::Refused { reason, .. }) => {
+                assert!(reason.contains("reboot"), "{reason}")
+            }
+            other => panic!("reboot: {other:?}"),
         }
-        other => panic!("reboot: {other:?}"),
-    }
-    assert_eq!(c.params_get(rig, Q).await.unwrap().params, p0.params);
+        assert_eq!(c.params_get(rig, Q).await.unwrap().params, p0.params);
 
-    // Collect for a while, then move Vo_ref to 420 V.
-    let mut got = Batches::default();
-    let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_secs(4) {
-        if let Ok(Some(m)) = tokio::time::timeout(Duration::from_millis(200), feed.recv()).await {
+        // Collect for a while, then move Vo_ref to 420 V.
+        let mut got = Batches::default();
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(4) {
+            if let Ok(Some(m)) = tokio::time::timeout(Duration::from_millis(200), feed.recv()).await
+            {
+                got.take(m);
+            }
+        }
+        let r = c
+            .params_set(rig, r#"{"vo_ref_v": 420}"#, Q)
+            .await
+            .expect("an answer");
+        assert_eq!(r.params.vo_ref_v, 420.0);
+        assert!(
+            (r.params.kp / p0.params.kp - 1.05).abs() < 1e-6,
+            "redesigned for 420 V"
+        );
+        let t_set = got.states.len();
+        // Under the 960 W load, the paper's example 2: %I3 = 1.96 (Table 3).
+        let mut i3: Vec<f64> = got.states[..t_set]
+            .iter()
+            .filter(|s| s.state == vsc_proto::DaemonState::Running)
+            .filter_map(|s| s.i3_percent)
+            .collect();
+        assert!(i3.len() >= 10, "{} state messages with %I3", i3.len());
+        i3.sort_by(f64::total_cmp);
+        let i3_median = i3[i3.len() / 2];
+        assert!((1.7..=2.3).contains(&i3_median), "%I3 median {i3_median}");
+        // On until the subscriber has >= 11 s of samples and 3 s since the set
+        // (lockstep runs at 25-100 kHz here, as the machine allows), then
+        // SIGTERM: the clean stop finishes the MCAP file.
+        let t_set_wall = Instant::now();
+        while got.span_s() < 11.0 || t_set_wall.elapsed() < Duration::from_secs(3) {
+            match tokio::time::timeout(Duration::from_secs(3), feed.recv()).await {
+                Ok(Some(m)) => got.take(m),
+                _ => panic!(
+                    "the feed stopped: {}",
+                    std::fs::read_to_string(&err).unwrap_or_default()
+                ),
+            }
+            assert!(t0.elapsed() < Duration::from_secs(120), "too slow");
+        }
+        kill(child.pid(), Signal::SIGTERM).expect("signal our own child");
+        while let Ok(Some(m)) = tokio::time::timeout(Duration::from_secs(2), feed.recv()).await {
             got.take(m);
         }
-    }
-    let r = c
-        .params_set(rig, r#"{"vo_ref_v": 420}"#, Q)
-        .await
-        .expect("an answer");
-    assert_eq!(r.params.vo_ref_v, 420.0);
-    assert!(
-        (r.params.kp / p0.params.kp - 1.05).abs() < 1e-6,
-        "redesigned for 420 V"
-    );
-    let t_set = got.states.len();
-    // Under the 960 W load, the paper's example 2: %I3 = 1.96 (Table 3).
-    let mut i3: Vec<f64> = got.states[..t_set]
-        .iter()
-        .filter(|s| s.state == vsc_proto::DaemonState::Running)
-        .filter_map(|s| s.i3_percent)
-        .collect();
-    assert!(i3.len() >= 10, "{} state messages with %I3", i3.len());
-    i3.sort_by(f64::total_cmp);
-    let i3_median = i3[i3.len() / 2];
-    assert!((1.7..=2.3).contains(&i3_median), "%I3 median {i3_median}");
-    // On until the subscriber has >= 11 s of samples and 3 s since the set
-    // (lockstep runs at 25-100 kHz here, as the machine allows), then
-    // SIGTERM: the clean stop finishes the MCAP file.
-    let t_set_wall = Instant::now();
-    while got.span_s() < 11.0 || t_set_wall.elapsed() < Duration::from_secs(3) {
-        match tokio::time::timeout(Duration::from_secs(3), feed.recv()).await {
-            Ok(Some(m)) => got.take(m),
-            _ => panic!(
-                "the feed stopped: {}",
-                std::fs::read_to_string(&err).unwrap_or_default()
-            ),
+        let out = child.wait();
+        let stdout = String::from_utf8_lossy(&out.stdout).to_string();
+        let stderr = std::fs::read_to_string(&err).unwrap_or_default();
+        assert_eq!(out.status.code(), Some(0), "{stdout}\n{stderr}");
+        assert!(stdout.contains("stopped early by SIGTERM"), "{stdout}");
+
+        // >= 99.9 % of the batches over >= 10 s.
+        let (n, lost) = (got.spans.len() as u64, got.lost());
+        let ratio = n as f64 / (n + lost) as f64;
+        eprintln!(
+            "received {n} batches ({} samples), {lost} lost, {:.4} %, over {:.2} s",
+            got.samples(),
+            ratio * 100.0,
+            got.span_s()
+        );
+        assert!(
+            got.span_s() >= 10.0,
+            "only {:.2} s of samples",
+            got.span_s()
+        );
+        assert!(ratio >= 0.999, "{n} received, {lost} lost");
+        let published = figure_after(&stdout, "telemetry: ");
+        assert!(n <= published, "{n} received of {published} published");
+
+        // The new setpoint reached the loop and v_o followed it.
+        let after: Vec<_> = got.states[t_set..].iter().skip(5).collect();
+        assert!(!after.is_empty(), "no state messages after the set");
+        for s in &after {
+            assert_eq!(s.vo_ref_v, 420.0, "{s:?}");
         }
-        assert!(t0.elapsed() < Duration::from_secs(120), "too slow");
-    }
-    kill(child.pid(), Signal::SIGTERM).expect("signal our own child");
-    while let Ok(Some(m)) = tokio::time::timeout(Duration::from_secs(2), feed.recv()).await {
-        got.take(m);
-    }
-    let out = child.wait();
-    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
-    let stderr = std::fs::read_to_string(&err).unwrap_or_default();
-    assert_eq!(out.status.code(), Some(0), "{stdout}\n{stderr}");
-    assert!(stdout.contains("stopped early by SIGTERM"), "{stdout}");
-
-    // >= 99.9 % of the batches over >= 10 s.
-    let (n, lost) = (got.spans.len() as u64, got.lost());
-    let ratio = n as f64 / (n + lost) as f64;
-    eprintln!(
-        "received {n} batches ({} samples), {lost} lost, {:.4} %, over {:.2} s",
-        got.samples(),
-        ratio * 100.0,
-        got.span_s()
-    );
-    assert!(
-        got.span_s() >= 10.0,
-        "only {:.2} s of samples",
-        got.span_s()
-    );
-    assert!(ratio >= 0.999, "{n} received, {lost} lost");
-    let published = figure_after(&stdout, "telemetry: ");
-    assert!(n <= published, "{n} received of {published} published");
-
-    // The new setpoint reached the loop and v_o followed it.
-    let after: Vec<_> = got.states[t_set..].iter().skip(5).collect();
-    assert!(!after.is_empty(), "no state messages after the set");
-    for s in &after {
-        assert_eq!(s.vo_ref_v, 420.0, "{s:?}");
-    }
-    let settled: Vec<f64> = after.iter().skip(5).map(|s| s.vo_mean_v).collect();
-    let mean = settled.iter().sum::<f64>() / settled.len() as f64;
-    assert!(
-        (mean - 420.0).abs() < 2.0,
-        "v_o mean {mean:.2} V after the set"
-    );
-    // In steady state under load (not in the transient of the
-    // disconnection near the end) every state message carries %I3, still
-    // near the 2 % the redesign kept.
-    let loaded: Vec<_> = after
-        .iter()
-        .filter(|s| {
-            s.state == vsc_proto::DaemonState::Running
-                && s.ip_ref_mean_a > 5.0
-                && (s.vo_mean_v - 420.0).abs() < 1.5
-        })
-        .collect();
-    assert!(loaded.len() >= 20, "{} loaded state messages", loaded.len());
-    for s in &loaded {
-        let i3 = s.i3_percent.unwrap_or_else(|| panic!("no %I3 in {s:?}"));
-        assert!((1.5..=2.6).contains(&i3), "{s:?}");
-    }
-
-    // The MCAP file: every channel, schema and count the daemon reports.
-    let files: Vec<PathBuf> = std::fs::read_dir(&mcap)
-        .expect("the MCAP folder")
-        .map(|e| e.unwrap().path())
-        .collect();
-    assert_eq!(files.len(), 1, "{files:?}");
-    let run = vsc_recorder::read_run(&files[0]).expect("a finished MCAP file");
-    assert!(
-        run.complete,
-        "summary and footer written at the end: {:?}",
-        run.problem
-    );
-    // The computed gains as metadata (the design at start: 400 V).
-    let gains = &run.metadata["vsc.gains"];
-    let kp: f64 = gains["kp_a_per_v"].parse().expect("Kp");
-    assert!((kp - p0.params.kp).abs() < 1e-12, "{gains:?}");
-    assert_eq!(gains["scheme"], "improved");
-    assert_eq!(run.metadata["vsc.run"]["rig_id"], rig);
-    let samples = figure_after(&stdout, "messages (");
-    assert_eq!(run.ticks.len() as u64, samples, "{stdout}");
-    assert_eq!(
-        samples,
-        figure_after(&stdout, "batches ("),
-        "recorded = published samples"
-    );
-    let names: Vec<&str> = run.channels.iter().map(|c| c.topic.as_str()).collect();
-    for t in ["/samples", "/state", "/deadline", "/events"] {
-        assert!(names.contains(&t), "{names:?}");
-    }
-    for ch in &run.channels {
-        assert_eq!(ch.schema_encoding, "jsonschema", "{ch:?}");
-        assert_eq!(ch.message_encoding, "json", "{ch:?}");
-    }
-    assert!(run.events.len() >= 4, "{:?}", run.events);
-    // 10 Hz over the run (at least the subscriber's 11 s), 10 % slack.
-    assert!(
-        run.states.len() as f64 >= 9.0 * got.span_s(),
-        "{} states over {:.1} s",
-        run.states.len(),
-        got.span_s()
-    );
-    let cfg_text = std::fs::read_to_string(&cfg).unwrap();
-    assert!(
-        run.attachments
+        let settled: Vec<f64> = after.iter().skip(5).map(|s| s.vo_mean_v).collect();
+        let mean = settled.iter().sum::<f64>() / settled.len() as f64;
+        assert!(
+            (mean - 420.0).abs() < 2.0,
+            "v_o mean {mean:.2} V after the set"
+        );
+        // In steady state under load (not in the transient of the
+        // disconnection near the end) every state message carries %I3, still
+        // near the 2 % the redesign kept.
+        let loaded: Vec<_> = after
             .iter()
-            .any(|a| a.data == cfg_text.as_bytes()),
-        "the config file is attached"
-    );
-    c.close().await.ok();
+            .filter(|s| {
+                s.state == vsc_proto::DaemonState::Running
+                    && s.ip_ref_mean_a > 5.0
+                    && (s.vo_mean_v - 420.0).abs() < 1.5
+            })
+            .collect();
+        assert!(loaded.len() >= 20, "{} loaded state messages", loaded.len());
+        for s in &loaded {
+            let i3 = s.i3_percent.unwrap_or_else(|| panic!("no %I3 in {s:?}"));
+            assert!((1.5..=2.6).contains(&i3), "{s:?}");
+        }
+
+        // The MCAP file: every channel, schema and count the daemon reports.
+        let files: Vec<PathBuf> = std::fs::read_dir(&mcap)
+            .expect("the MCAP folder")
+            .map(|e| e.unwrap().path())
+            .collect();
+        assert_eq!(files.len(), 1, "{files:?}");
+        let run = vsc_recorder::read_run(&files[0]).expect("a finished MCAP file");
+        assert!(
+            run.complete,
+            "summary and footer written at the end: {:?}",
+            run.problem
+        );
+        // The computed gains as metadata (the design at start: 400 V).
+        let gains = &run.metadata["vsc.gains"];
+        let kp: f64 = gains["kp_a_per_v"].parse().expect("Kp");
+        assert!((kp - p0.params.kp).abs() < 1e-12, "{gains:?}");
+        assert_eq!(gains["scheme"], "improved");
+        assert_eq!(run.metadata["vsc.run"]["rig_id"], rig);
+        let samples = figure_after(&stdout, "messages (");
+        assert_eq!(run.ticks.len() as u64, samples, "{stdout}");
+        assert_eq!(
+            samples,
+            figure_after(&stdout, "batches ("),
+            "recorded = published samples"
+        );
+        let names: Vec<&str> = run.channels.iter().map(|c| c.topic.as_str()).collect();
+        for t in ["/samples", "/state", "/deadline", "/events"] {
+            assert!(names.contains(&t), "{names:?}");
+        }
+        for ch in &run.channels {
+            assert_eq!(ch.schema_encoding, "jsonschema", "{ch:?}");
+            assert_eq!(ch.message_encoding, "json", "{ch:?}");
+        }
+        assert!(run.events.len() >= 4, "{:?}", run.events);
+        // 10 Hz over the run (at least the subscriber's 11 s), 10 % slack.
+        assert!(
+            run.states.len() as f64 >= 9.0 * got.span_s(),
+            "{} states over {:.1} s",
+            run.states.len(),
+            got.span_s()
+        );
+        let cfg_text = std::fs::read_to_string(&cfg).unwrap();
+        assert!(
+            run.attachments
+                .iter()
+                .any(|a| a.data == cfg_text.as_bytes()),
+            "the config file is attached"
+        );
+        c.close().await.ok();
+    });
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_killed_daemon_leaves_a_recoverable_file() {
-    let _one = SERIAL.lock().await;
-    let port = free_port();
-    let rig = "tele-kill";
-    let cfg = config("kill", rig, port, 60.0);
-    let (mcap, err) = (
-        tmp("vscd-telemetry-kill-mcap"),
-        tmp("vscd-telemetry-kill.err"),
-    );
-    let child = start(&cfg, &mcap, &err);
-    let c = client(port, &err).await;
-    let mut feed = c.subscribe(Some(rig)).await.expect("subscribe");
-    wait_up(&c, rig, &err).await;
-    let mut got = Batches::default();
-    let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_secs(4) {
-        if let Ok(Some(m)) = tokio::time::timeout(Duration::from_millis(200), feed.recv()).await {
+#[test]
+fn a_killed_daemon_leaves_a_recoverable_file() {
+    crate::serial(async {
+        let port = free_port();
+        let rig = "tele-kill";
+        let cfg = config("kill", rig, port, 60.0);
+        let (mcap, err) = (
+            tmp("vscd-telemetry-kill-mcap"),
+            tmp("vscd-telemetry-kill.err"),
+        );
+        let child = start(&cfg, &mcap, &err);
+        let c = client(port, &err).await;
+        let mut feed = c.subscribe(Some(rig)).await.expect("subscribe");
+        wait_up(&c, rig, &err).await;
+        let mut got = Batches::default();
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(4) {
+            if let Ok(Some(m)) = tokio::time::timeout(Duration::from_millis(200), feed.recv()).await
+            {
+                got.take(m);
+            }
+        }
+        kill(child.pid(), Signal::SIGKILL).expect("kill our own child");
+        let _ = child.wait();
+        while let Ok(m) = feed.try_recv() {
             got.take(m);
         }
-    }
-    kill(child.pid(), Signal::SIGKILL).expect("kill our own child");
-    let _ = child.wait();
-    while let Ok(m) = feed.try_recv() {
-        got.take(m);
-    }
-    let last_seen = got.spans.iter().map(|s| s.4).max().expect("samples seen");
-    let files: Vec<PathBuf> = std::fs::read_dir(&mcap)
-        .expect("the MCAP folder")
-        .map(|e| e.unwrap().path())
-        .collect();
-    assert_eq!(files.len(), 1, "{files:?}");
-    let out = tmp("vscd-telemetry-kill-recovered.mcap");
-    let rep = vsc_recorder::recover(&files[0], &out).expect("recover");
-    assert!(rep.truncated, "a killed recorder leaves no footer: {rep:?}");
-    let run = vsc_recorder::read_run(&out).expect("the recovered file is a finished MCAP");
-    let last_rec = run
-        .ticks
-        .iter()
-        .map(|t| t.t_ns)
-        .max()
-        .expect("ticks recovered");
-    // The subscriber's newest sample is at most a few ms older than the kill.
-    let lost_s = last_seen.saturating_sub(last_rec) as f64 * 1e-9;
-    eprintln!(
-        "SIGKILL: {} ticks recovered; the newest {lost_s:.3} s the subscriber saw are missing; {rep:?}",
-        run.ticks.len()
-    );
-    assert!(lost_s <= 1.25, "lost {lost_s:.3} s");
-    assert!(
-        run.ticks.len() as f64 >= (got.span_s() - 1.25) * 20_000.0 * 0.99,
-        "{} ticks recovered of {:.2} s seen",
-        run.ticks.len(),
-        got.span_s()
-    );
-    // And what was recovered is whole: no gap of a batch inside it.
-    let mut seqs: Vec<u64> = run.ticks.iter().map(|t| t.seq).collect();
-    seqs.sort_unstable();
-    let max_gap = seqs.windows(2).map(|w| w[1] - w[0]).max().unwrap_or(0);
-    assert!(
-        max_gap < 50,
-        "a gap of {max_gap} samples in the recovered file"
-    );
-    c.close().await.ok();
+        let last_seen = got.spans.iter().map(|s| s.4).max().expect("samples seen");
+        let files: Vec<PathBuf> = std::fs::read_dir(&mcap)
+            .expect("the MCAP folder")
+            .map(|e| e.unwrap().path())
+            .collect();
+        assert_eq!(files.len(), 1, "{files:?}");
+        let out = tmp("vscd-telemetry-kill-recovered.mcap");
+        let rep = vsc_recorder::recover(&files[0], &out).expect("recover");
+        assert!(rep.truncated, "a killed recorder leaves no footer: {rep:?}");
+        let run = vsc_recorder::read_run(&out).expect("the recovered file is a finished MCAP");
+        let last_rec = run
+            .ticks
+            .iter()
+            .map(|t| t.t_ns)
+            .max()
+            .expect("ticks recovered");
+        // The subscriber's newest sample is at most a few ms older than the kill.
+        let lost_s = last_seen.saturating_sub(last_rec) as f64 * 1e-9;
+        eprintln!(
+            "SIGKILL: {} ticks recovered; the newest {lost_s:.3} s the subscriber saw are missing; {rep:?}",
+            run.ticks.len()
+        );
+        assert!(lost_s <= 1.25, "lost {lost_s:.3} s");
+        assert!(
+            run.ticks.len() as f64 >= (got.span_s() - 1.25) * 20_000.0 * 0.99,
+            "{} ticks recovered of {:.2} s seen",
+            run.ticks.len(),
+            got.span_s()
+        );
+        // And what was recovered is whole: no gap of a batch inside it.
+        let mut seqs: Vec<u64> = run.ticks.iter().map(|t| t.seq).collect();
+        seqs.sort_unstable();
+        let max_gap = seqs.windows(2).map(|w| w[1] - w[0]).max().unwrap_or(0);
+        assert!(
+            max_gap < 50,
+            "a gap of {max_gap} samples in the recovered file"
+        );
+        c.close().await.ok();
+    });
 }
