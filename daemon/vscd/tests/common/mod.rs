@@ -260,11 +260,35 @@ impl Lockstep {
         let duties = Arc::new(Mutex::new(Vec::with_capacity(1 << 20)));
         let extremes = Arc::new(Mutex::new((0.0f64, 0.0f64)));
         let sent = Arc::new(std::sync::atomic::AtomicU64::new(0));
+        // Full topology: commands and resets act after exactly the sample
+        // they are due at (see `Tap::gate`); the split topology's seq counts
+        // ticks, not reports, and keeps the looser timing.
+        let mut due: Vec<(u64, Command)> = self
+            .resets_at
+            .iter()
+            .map(|&s| (s, Command::ResetFault))
+            .chain(self.commands_at)
+            .collect();
+        due.sort_by_key(|r| r.0);
+        let gate_for = |next: Option<&(u64, Command)>| match next {
+            Some(&(s, _)) if !split => s + 1,
+            _ => u64::MAX,
+        };
+        // Impairments act when the stage has sent exactly their count.
+        let mut actions = self.impair_at;
+        actions.sort_by_key(|a| a.0);
+        let gate_at = |ri: usize, ai: usize| {
+            gate_for(due.get(ri)).min(actions.get(ai).map_or(u64::MAX, |a| a.0))
+        };
+        let gate = Arc::new(std::sync::atomic::AtomicU64::new(gate_at(0, 0)));
+        let gate_timeouts = Arc::new(std::sync::atomic::AtomicU64::new(0));
         let tap = Tap {
             inner: Impaired::new(stage_end, Arc::clone(&stage_ctl), 0x5EED_0001, 4096),
             base,
             sent: Arc::clone(&sent),
             duties: Arc::clone(&duties),
+            gate: Arc::clone(&gate),
+            gate_timeouts: Arc::clone(&gate_timeouts),
         };
         let emu_stop = Arc::new(AtomicBool::new(false));
         let emu_stop2 = Arc::clone(&emu_stop);
@@ -311,24 +335,16 @@ impl Lockstep {
         let rt = std::thread::spawn(move || {
             RtLoop::new(daemon_bus, ctl, cfg, queues, live_rt, Clock::new()).run(&stop_rt)
         });
-        let mut resets: Vec<(u64, Command)> = self
-            .resets_at
-            .iter()
-            .map(|&s| (s, Command::ResetFault))
-            .chain(self.commands_at)
-            .collect();
-        resets.sort_by_key(|r| r.0);
-        let mut actions = self.impair_at;
-        actions.sort_by_key(|a| a.0);
         let (mut ri, mut ai) = (0, 0);
         let mut thaw_at: Option<Instant> = None;
         let mut records = Vec::new();
         let mut events = Vec::new();
         while !rt.is_finished() {
             let seen = live.seq.load(Relaxed);
-            while ri < resets.len() && seen >= resets[ri].0 {
-                cmd.try_push(resets[ri].1).expect("room");
+            while ri < due.len() && seen >= due[ri].0 {
+                cmd.try_push(due[ri].1).expect("room");
                 ri += 1;
+                gate.store(gate_at(ri, ai), std::sync::atomic::Ordering::Release);
             }
             let stage_sent = sent.load(Relaxed);
             while ai < actions.len() && stage_sent >= actions[ai].0 {
@@ -343,6 +359,7 @@ impl Lockstep {
                     ImpairAction::DaemonStallNs(d) => stall.store(d, Relaxed),
                 }
                 ai += 1;
+                gate.store(gate_at(ri, ai), std::sync::atomic::Ordering::Release);
             }
             if thaw_at.is_some_and(|t| Instant::now() >= t) {
                 stage_ctl.set_frozen(false);
@@ -357,12 +374,18 @@ impl Lockstep {
             std::thread::sleep(Duration::from_micros(200));
         }
         let outcome = rt.join().expect("RT thread");
+        gate.store(u64::MAX, std::sync::atomic::Ordering::Release);
         emu_stop.store(true, Relaxed);
         let (r, emu) = stage.join().expect("stage thread");
         match r {
             Ok(_) | Err(vsc_emu::EmuError::Bus(BusError::Closed)) => {}
             Err(e) => panic!("emulator: {e}"),
         }
+        assert_eq!(
+            gate_timeouts.load(Relaxed),
+            0,
+            "the stage waited 10 s at a gate: the daemon never reached a command's seq"
+        );
         while let Some(r) = rec.try_pop() {
             records.push(r);
         }
@@ -418,6 +441,14 @@ struct Tap<B: Bus> {
     base: CanBase,
     sent: Arc<std::sync::atomic::AtomicU64>,
     duties: Arc<Mutex<Vec<SeenDuty>>>,
+    /// The stage may send this many Samples (reports) and then waits until
+    /// the harness raises it: a command due after sample `S` is pushed, and
+    /// an impairment due at a count of sent frames applied, while the stage
+    /// holds there, so each acts on the same tick in every run, however the
+    /// threads are scheduled.
+    gate: Arc<std::sync::atomic::AtomicU64>,
+    /// Waits on the gate that gave up (a harness that never raised it).
+    gate_timeouts: Arc<std::sync::atomic::AtomicU64>,
 }
 
 impl<B: Bus> Tap<B> {
@@ -437,6 +468,15 @@ impl<B: Bus> Tap<B> {
 impl<B: Bus> Bus for Tap<B> {
     fn send(&mut self, f: &Frame) -> Result<(), BusError> {
         if f.id == self.base.id(MsgKind::Samples) || f.id == self.base.id(MsgKind::StageReport) {
+            let n = self.sent.load(Relaxed);
+            let t0 = Instant::now();
+            while n >= self.gate.load(std::sync::atomic::Ordering::Acquire) {
+                if t0.elapsed() > Duration::from_secs(10) {
+                    self.gate_timeouts.fetch_add(1, Relaxed);
+                    break;
+                }
+                std::thread::sleep(Duration::from_micros(20));
+            }
             self.sent.fetch_add(1, Relaxed);
         }
         self.inner.send(f)
