@@ -123,3 +123,31 @@ impl ParamsHandler for FakeRig {
         Ok(self.now())
     }
 }
+
+/// One zenoh test at a time in a test binary, each with its runtime to
+/// itself: [`serial`] and [`serial_lock`] (two at once in one process
+/// aborted a merged test binary once).
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Holds the test lock (a failed test's poison is not a reason to fail the
+/// next one).
+pub fn serial_lock() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Runs `test` on a runtime of its own (multi-threaded, two workers, as
+/// `#[tokio::test(flavor = "multi_thread", worker_threads = 2)]` made it)
+/// while holding the test lock, the runtime's shutdown included: the
+/// tests' zenoh sessions and runtimes never overlap in one process, as when
+/// they were binaries of their own.
+pub fn serial<F: std::future::Future>(test: F) -> F::Output {
+    let _one = serial_lock();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .expect("a tokio runtime");
+    let out = rt.block_on(test);
+    drop(rt);
+    out
+}

@@ -13,33 +13,23 @@ mod recording_failure;
 mod state_after_stop;
 mod telemetry;
 
-/// One test at a time, each with its runtime to itself.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-/// Holds [`SERIAL`] (a failed test's poison is not a reason to fail the
-/// next one).
-pub fn serial_lock() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-/// Runs `test` on a runtime of its own (multi-threaded, two workers, as
-/// `#[tokio::test]` made it) while holding [`SERIAL`], the runtime's
-/// shutdown included: in one process the tests' zenoh sessions and
-/// runtimes never overlap, as when they were binaries of their own.
-pub fn serial<F: std::future::Future>(test: F) -> F::Output {
-    let _one = serial_lock();
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .expect("a tokio runtime");
-    let out = rt.block_on(test);
-    drop(rt);
-    out
-}
+pub use vsc_telemetry::fixtures::{serial, serial_lock};
 
 /// A TCP port free on 127.0.0.1 now.
 pub fn free_port() -> u16 {
     let l = std::net::TcpListener::bind("127.0.0.1:0").expect("bind 127.0.0.1:0");
     l.local_addr().expect("addr").port()
+}
+
+/// The number after `prefix` in the daemon's summary (`telemetry: N
+/// sample batches (M samples)`).
+pub fn figure_after(text: &str, prefix: &str) -> u64 {
+    let i = text
+        .find(prefix)
+        .unwrap_or_else(|| panic!("no {prefix:?} in:\n{text}"));
+    text[i + prefix.len()..]
+        .split_whitespace()
+        .next()
+        .and_then(|w| w.trim_start_matches('(').parse().ok())
+        .unwrap_or_else(|| panic!("no number after {prefix:?} in:\n{text}"))
 }

@@ -19,7 +19,7 @@
 //! creates (`cargo xtask clients`: `<target>/clients/py`): without it this
 //! test fails, it never skips.
 
-use crate::free_port;
+use crate::{figure_after, free_port};
 use std::io::{BufRead, BufReader, Read};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
@@ -66,18 +66,6 @@ fn config(py_port: u16, own_port: u16) -> PathBuf {
     let path = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("vscd-python-late-joiner.toml");
     std::fs::write(&path, text).expect("config");
     path
-}
-
-/// `N` after `prefix` in the daemon's summary.
-fn figure_after(text: &str, prefix: &str) -> u64 {
-    let i = text
-        .find(prefix)
-        .unwrap_or_else(|| panic!("no {prefix:?} in:\n{text}"));
-    text[i + prefix.len()..]
-        .split_whitespace()
-        .next()
-        .and_then(|w| w.trim_start_matches('(').parse().ok())
-        .unwrap_or_else(|| panic!("no number after {prefix:?} in:\n{text}"))
 }
 
 #[test]

@@ -18,7 +18,7 @@
 //! - a daemon killed with SIGKILL leaves an MCAP file from which
 //!   `vsc_recorder::recover` gets back all but the last ~1 s.
 
-use crate::free_port;
+use crate::{figure_after, free_port};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -169,18 +169,6 @@ impl Batches {
     fn samples(&self) -> usize {
         self.spans.iter().map(|s| s.2).sum()
     }
-}
-
-/// `N` from a summary line `telemetry: N sample batches (M samples)`.
-fn figure_after(text: &str, prefix: &str) -> u64 {
-    let i = text
-        .find(prefix)
-        .unwrap_or_else(|| panic!("no {prefix:?} in:\n{text}"));
-    text[i + prefix.len()..]
-        .split_whitespace()
-        .next()
-        .and_then(|w| w.trim_start_matches('(').parse().ok())
-        .unwrap_or_else(|| panic!("no number after {prefix:?} in:\n{text}"))
 }
 
 #[test]
