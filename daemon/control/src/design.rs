@@ -432,6 +432,18 @@ pub struct Table2Row {
     pub i3_percent: f64,
 }
 
+impl Table2Row {
+    /// The row of `design` with its deviation \[V\] and %I3.
+    pub fn of(design: &DcBusDesign, delta_vo_max: f64, i3_percent: f64) -> Self {
+        Self {
+            omega_n: design.omega_n,
+            co: design.plant.co,
+            delta_vo_max,
+            i3_percent,
+        }
+    }
+}
+
 impl DcBusDesign {
     /// Natural frequency f_n = omega_n / 2 pi \[Hz\].
     pub fn natural_freq_hz(&self) -> f64 {
@@ -461,22 +473,21 @@ impl DcBusDesign {
     /// The Table 2 figures of this design for a power step \[W\] (960 W in
     /// the paper).
     pub fn table2_row(&self, power_step_w: f64) -> Result<Table2Row, AnalysisError> {
-        if self.scheme == Scheme::Notch {
-            let s = crate::notch_design::NotchStep::new(self, power_step_w, 2.0)?;
-            return Ok(Table2Row {
-                omega_n: self.omega_n,
-                co: self.plant.co,
-                delta_vo_max: s.max_deviation().0,
-                i3_percent: analysis::i3_percent(self)?,
-            });
-        }
-        let peak = PowerStep::new(self, power_step_w)?.max_deviation();
-        Ok(Table2Row {
-            omega_n: self.omega_n,
-            co: self.plant.co,
-            delta_vo_max: peak.value_v.abs(),
-            i3_percent: analysis::i3_percent(self)?,
-        })
+        let delta_vo_max = if self.scheme == Scheme::Notch {
+            crate::notch_design::NotchStep::new(self, power_step_w, 2.0)?
+                .max_deviation()
+                .0
+        } else {
+            PowerStep::new(self, power_step_w)?
+                .max_deviation()
+                .value_v
+                .abs()
+        };
+        Ok(Table2Row::of(
+            self,
+            delta_vo_max,
+            analysis::i3_percent(self)?,
+        ))
     }
 }
 

@@ -91,12 +91,7 @@ impl DesignReport {
 
     /// The design's row of the paper's Table 2.
     pub fn table2(&self) -> Table2Row {
-        Table2Row {
-            omega_n: self.design.omega_n,
-            co: self.design.plant.co,
-            delta_vo_max: self.delta_vo_max_v,
-            i3_percent: self.i3_percent(),
-        }
+        Table2Row::of(&self.design, self.delta_vo_max_v, self.i3_percent())
     }
 
     /// beta (improved scheme only).
