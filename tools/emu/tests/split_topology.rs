@@ -444,14 +444,23 @@ fn realtime_split_run_takes_references_as_they_arrive() {
     let stop = AtomicBool::new(false);
     let stats = emu.run_periods(&mut emu_bus, &stop, n).expect("loopback");
     let log = peer.join().expect("peer thread").expect("peer bus");
+    // References the peer sent after the emulator's last period (a peer
+    // that lags on a loaded machine: 35 of 1600 seen) are still queued.
+    let mut in_flight = 0u64;
+    while let Ok(Some(rx)) = emu_bus.try_recv() {
+        if rx.frame.id == BASE.id(vsc_proto::MsgKind::Reference) {
+            in_flight += 1;
+        }
+    }
     drop(emu_bus);
-    println!("realtime split: {stats:?}");
+    println!("realtime split: {stats:?}; {in_flight} references after the run");
     assert_eq!(stats.periods, n);
     assert_eq!(stats.reports_sent, n / 5);
     assert_eq!(log.reports.len() as u64, n / 5);
     let c = stats.stage;
     assert_eq!(c.refs_bad, 0);
-    assert_eq!(c.refs_ok, log.refs_sent);
+    // Every Reference sent is either taken by the stage or still queued.
+    assert_eq!(c.refs_ok + in_flight, log.refs_sent);
     assert!(c.refs_ok > 0);
     assert!(emu.stage().expect("split").inner().pll().locked());
 }
