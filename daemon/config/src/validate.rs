@@ -9,7 +9,8 @@ use std::path::Path;
 use thiserror::Error;
 use vsc_control::controller::{ControlError, CurrentLoopParams, PllParams};
 use vsc_control::design::{self, Bandwidth, DcBusDesign, DcBusPlant, DesignSpec, Margin, Scheme};
-use vsc_control::feasibility::{Feasibility, Infeasible};
+use vsc_control::feasibility::Infeasible;
+use vsc_control::report::DesignReport;
 
 use vsc_control::{ControllerParams, DesignError};
 use vsc_plant::{Fidelity, GridParams, Harmonic, MAX_HARMONICS, PlantError, PlantParams};
@@ -223,9 +224,11 @@ pub struct SimConfig {
     pub scenario: Option<Scenario>,
     /// Where the loops run (`control.topology`).
     pub topology: Topology,
-    /// The figures the design was judged feasible by (with the daemon's
-    /// tables of the same file: one validation path for every program).
-    pub feasibility: Feasibility,
+    /// The design's figures and what it was judged feasible by, made once
+    /// by the validation (with the daemon's tables of the same file: one
+    /// validation path for every program). A variant that changes `design`
+    /// in code (`vsc design --min-co`'s candidates) keeps the file's.
+    pub report: DesignReport,
     /// Accepted but worth saying (printed on stderr by the programs), as
     /// `DaemonFile::warnings`.
     pub warnings: Vec<String>,
@@ -441,7 +444,7 @@ fn file_key_error(e: ControlError, spec: &DesignSpec, c: &ControllerParams) -> C
 pub fn validate(raw: RawFile, default_name: &str) -> Result<SimConfig, ConfigError> {
     let file = crate::daemon::validate_daemon(&raw, default_name)?;
     let name = file.name;
-    let feasibility = file.report.feasibility;
+    let report = file.report;
     let warnings = file.warnings;
     let Rig {
         design_spec,
@@ -478,7 +481,7 @@ pub fn validate(raw: RawFile, default_name: &str) -> Result<SimConfig, ConfigErr
         plant,
         scenario,
         topology,
-        feasibility,
+        report,
         warnings,
     })
 }

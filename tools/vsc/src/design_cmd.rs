@@ -94,7 +94,7 @@ pub fn run(config: Option<&Path>, sweep: bool, out: &Path, json: bool) -> Result
     }
     let path = config.context("a CONFIG file is required without --sweep")?;
     let cfg = vsc_config::load_file(path)?;
-    let r = &vsc_control::report::DesignReport::new(cfg.design, cfg.feasibility)?;
+    let r = &cfg.report;
     let d = r.design;
     let row = r.table2();
     let itae = r.itae_v_s2;
