@@ -138,7 +138,10 @@ pub struct Lockstep {
     /// The stage's wall-clock wait for each answer \[ns\]; `None`: 2 s when
     /// nothing is impaired (every sample is answered, so the wait only
     /// absorbs this machine's stalls and the run is the same on a loaded
-    /// machine), else 2 ms (a dropped frame costs the stage that long).
+    /// machine), else 2 ms (a dropped frame costs the stage that long). The
+    /// wait is extended while the daemon has not yet taken and answered a
+    /// frame the stage sent (see `Owed`), so a loaded machine does not turn
+    /// late answers into lost ones.
     pub answer_wait_ns: Option<u64>,
     /// Impairment of what the stage sends (Samples, StageStatus).
     pub stage_impair: Option<Arc<ImpairControl>>,
@@ -282,15 +285,34 @@ impl Lockstep {
         };
         let gate = Arc::new(std::sync::atomic::AtomicU64::new(gate_at(0, 0)));
         let gate_timeouts = Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let input_id = base.id(if split {
+            MsgKind::StageReport
+        } else {
+            MsgKind::Samples
+        });
+        let owed = Arc::new(Owed::default());
+        let stall = Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let emu_stop = Arc::new(AtomicBool::new(false));
         let tap = Tap {
-            inner: Impaired::new(stage_end, Arc::clone(&stage_ctl), 0x5EED_0001, 4096),
+            inner: Impaired::new(
+                Passing {
+                    inner: stage_end,
+                    input_id,
+                    owed: Arc::clone(&owed),
+                },
+                Arc::clone(&stage_ctl),
+                0x5EED_0001,
+                4096,
+            ),
             base,
             sent: Arc::clone(&sent),
             duties: Arc::clone(&duties),
             gate: Arc::clone(&gate),
             gate_timeouts: Arc::clone(&gate_timeouts),
+            owed: Arc::clone(&owed),
+            stall_ns: Arc::clone(&stall),
+            stop: Arc::clone(&emu_stop),
         };
-        let emu_stop = Arc::new(AtomicBool::new(false));
         let emu_stop2 = Arc::clone(&emu_stop);
         let ext2 = Arc::clone(&extremes);
         let stage = std::thread::spawn(move || {
@@ -316,10 +338,11 @@ impl Lockstep {
             (r, emulator.stats())
         });
 
-        let stall = Arc::new(std::sync::atomic::AtomicU64::new(0));
         let daemon_bus = Stalling {
             inner: Impaired::new(daemon_end, Arc::clone(&daemon_ctl), 0x5EED_0002, 4096),
             stall_ns: Arc::clone(&stall),
+            input_id,
+            owed: Arc::clone(&owed),
         };
         let live = Arc::new(Live::default());
         let (queues, taps) = Queues::new(1 << 21, 1024, 16);
@@ -386,6 +409,11 @@ impl Lockstep {
             0,
             "the stage waited 10 s at a gate: the daemon never reached a command's seq"
         );
+        assert_eq!(
+            owed.overdue.load(Relaxed),
+            0,
+            "the stage waited {OWED_CAP:?} for the daemon to take a frame it was sent"
+        );
         while let Some(r) = rec.try_pop() {
             records.push(r);
         }
@@ -407,11 +435,95 @@ impl Lockstep {
     }
 }
 
+/// How long the stage waits at most for the daemon to take and answer a
+/// frame that reached the bus (a daemon that stopped reading).
+const OWED_CAP: Duration = Duration::from_secs(5);
+
+/// Which of the stage's inputs (Samples, or StageReports in the split
+/// topology) the daemon still owes a decision on, so that the stage's
+/// lockstep wait ends when an answer is known to be lost, not after a
+/// wall-clock guess: an answer is owed while a frame that passed the
+/// stage's impairments has not been received and finished with by the
+/// daemon (it sent after receiving it, or went back to waiting). When
+/// nothing is owed and no answer is queued, the answer was dropped (on
+/// either side) or the daemon chose not to answer (an E2E reject), and
+/// the stage's answer wait only costs its `answer_wait_ns`. On a loaded
+/// machine the daemon's answer can take longer than any such wait; before
+/// this the stage then moved on and the daemon skipped samples (soak:
+/// 53 202 unanswered periods for 23 746 dropped frames, then a PLL trip).
+#[derive(Default)]
+struct Owed {
+    /// Inputs that left the stage's impairment layer onto the bus.
+    passed: std::sync::atomic::AtomicU64,
+    /// Inputs the daemon has received.
+    received: std::sync::atomic::AtomicU64,
+    /// Inputs the daemon has finished with.
+    settled: std::sync::atomic::AtomicU64,
+    /// Waits that gave up after [`OWED_CAP`].
+    overdue: std::sync::atomic::AtomicU64,
+}
+
+impl Owed {
+    fn owed(&self) -> bool {
+        self.passed.load(std::sync::atomic::Ordering::Acquire)
+            > self.settled.load(std::sync::atomic::Ordering::Acquire)
+    }
+
+    /// The daemon is done with everything it has received.
+    fn settle(&self) {
+        self.settled.store(
+            self.received.load(Relaxed),
+            std::sync::atomic::Ordering::Release,
+        );
+    }
+}
+
+/// The stage's bus end below its impairments: counts the inputs that reach
+/// the bus.
+struct Passing<B: Bus> {
+    inner: B,
+    input_id: u16,
+    owed: Arc<Owed>,
+}
+
+impl<B: Bus> Bus for Passing<B> {
+    fn send(&mut self, f: &Frame) -> Result<(), BusError> {
+        self.inner.send(f)?;
+        if f.id == self.input_id {
+            self.owed
+                .passed
+                .fetch_add(1, std::sync::atomic::Ordering::Release);
+        }
+        Ok(())
+    }
+
+    fn recv_until(&mut self, deadline_ns: u64) -> Result<Option<RxFrame>, BusError> {
+        self.inner.recv_until(deadline_ns)
+    }
+
+    fn try_recv(&mut self) -> Result<Option<RxFrame>, BusError> {
+        self.inner.try_recv()
+    }
+}
+
 /// The daemon's bus end, whose sends can be made to block (busy-wait, so
-/// the stall is at least what was asked on any scheduler).
+/// the stall is at least what was asked on any scheduler), and which tells
+/// [`Owed`] what the daemon has received and finished with.
 struct Stalling<B: Bus> {
     inner: B,
     stall_ns: Arc<std::sync::atomic::AtomicU64>,
+    input_id: u16,
+    owed: Arc<Owed>,
+}
+
+impl<B: Bus> Stalling<B> {
+    fn took(&self, r: &Result<Option<RxFrame>, BusError>) {
+        if let Ok(Some(rx)) = r
+            && rx.frame.id == self.input_id
+        {
+            self.owed.received.fetch_add(1, Relaxed);
+        }
+    }
 }
 
 impl<B: Bus> Bus for Stalling<B> {
@@ -423,15 +535,24 @@ impl<B: Bus> Bus for Stalling<B> {
                 std::hint::spin_loop();
             }
         }
-        self.inner.send(f)
+        let r = self.inner.send(f);
+        // Queued (or dropped) before the stage can see it settled.
+        self.owed.settle();
+        r
     }
 
     fn recv_until(&mut self, deadline_ns: u64) -> Result<Option<RxFrame>, BusError> {
-        self.inner.recv_until(deadline_ns)
+        // Back to waiting: whatever it received before is decided.
+        self.owed.settle();
+        let r = self.inner.recv_until(deadline_ns);
+        self.took(&r);
+        r
     }
 
     fn try_recv(&mut self) -> Result<Option<RxFrame>, BusError> {
-        self.inner.try_recv()
+        let r = self.inner.try_recv();
+        self.took(&r);
+        r
     }
 }
 
@@ -449,6 +570,13 @@ struct Tap<B: Bus> {
     gate: Arc<std::sync::atomic::AtomicU64>,
     /// Waits on the gate that gave up (a harness that never raised it).
     gate_timeouts: Arc<std::sync::atomic::AtomicU64>,
+    /// What the daemon still owes (see [`Owed`]).
+    owed: Arc<Owed>,
+    /// The daemon's injected send stall: while one is set the stage keeps
+    /// its plain answer wait (the stall is what is under test).
+    stall_ns: Arc<std::sync::atomic::AtomicU64>,
+    /// The emulator's stop.
+    stop: Arc<AtomicBool>,
 }
 
 impl<B: Bus> Tap<B> {
@@ -482,12 +610,28 @@ impl<B: Bus> Bus for Tap<B> {
         self.inner.send(f)
     }
 
+    /// Past `deadline_ns` while the daemon owes a decision on an input
+    /// (see [`Owed`]), keeps waiting for it, up to [`OWED_CAP`].
     fn recv_until(&mut self, deadline_ns: u64) -> Result<Option<RxFrame>, BusError> {
-        let r = self.inner.recv_until(deadline_ns)?;
-        if let Some(rx) = &r {
-            self.log(rx);
+        let t0 = Instant::now();
+        let mut until = deadline_ns;
+        loop {
+            // Read before receiving: once settled, its answer (if it got
+            // through) is already queued.
+            let owed = self.owed.owed();
+            if let Some(rx) = self.inner.recv_until(until)? {
+                self.log(&rx);
+                return Ok(Some(rx));
+            }
+            if !owed || self.stall_ns.load(Relaxed) > 0 || self.stop.load(Relaxed) {
+                return Ok(None);
+            }
+            if t0.elapsed() > OWED_CAP {
+                self.owed.overdue.fetch_add(1, Relaxed);
+                return Ok(None);
+            }
+            until = vsc_bus::monotonic_ns() + 100_000;
         }
-        Ok(r)
     }
 
     fn try_recv(&mut self) -> Result<Option<RxFrame>, BusError> {
