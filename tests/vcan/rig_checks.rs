@@ -1,7 +1,8 @@
 //! Checkers for the two-process rig runs `cargo xtask vcan` orchestrates
-//! (`tools/xtask/src/vm.rs`, `rig_tests`): `vsc-emu` and `vscd` as separate
-//! processes on vcan0, `candump -L` recording the bus, `cansend` injecting a
-//! bad frame. The shell snippet runs the processes and leaves their files in
+//! (the runs listed in `tools/xtask/src/vm/rigs.rs`, each one
+//! `rigs/rig.sh` beside this file): `vsc-emu` and `vscd` as separate
+//! processes on vcan0 or the real CAN pair, `candump -L` recording the bus,
+//! `cansend` injecting a bad frame. The script runs the processes and leaves their files in
 //! `$VSC_RUN_DIR`; each check here reads them (paths in `VSC_CHECK_*`
 //! variables) and asserts:
 //!
