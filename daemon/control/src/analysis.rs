@@ -15,7 +15,6 @@
 //! precision) switch to the exact matrix exponential of the companion form.
 
 use crate::design::{DcBusDesign, DcBusPlant};
-use core::ops::{Add, Div, Mul, Neg, Sub};
 use thiserror::Error;
 
 /// Integration horizon T of the ITAE criterion used by the paper \[s\] (eq. 32).
@@ -26,106 +25,20 @@ pub const ITAE_HORIZON_S: f64 = 5.0;
 /// `eps / d^2` of relative accuracy (1e-10 at this threshold).
 const REPEATED_POLE_REL: f64 = 1e-3;
 
-/// A complex number, just enough arithmetic for transfer functions.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Complex {
-    /// Real part.
-    pub re: f64,
-    /// Imaginary part.
-    pub im: f64,
+/// Complex arithmetic of the transfer functions: num-complex's (its
+/// division is the textbook formula, not Smith's scaled one, which the
+/// crate's own type used: every `vsc repro` figure was compared, see the
+/// changelog).
+pub type Complex = num_complex::Complex64;
+
+/// A real number as a complex one.
+const fn real(re: f64) -> Complex {
+    Complex::new(re, 0.0)
 }
 
-impl Complex {
-    /// `re + j im`.
-    pub const fn new(re: f64, im: f64) -> Self {
-        Self { re, im }
-    }
-
-    /// A real number.
-    pub const fn real(re: f64) -> Self {
-        Self { re, im: 0.0 }
-    }
-
-    /// `j w`, a point on the imaginary axis.
-    pub const fn jw(w: f64) -> Self {
-        Self { re: 0.0, im: w }
-    }
-
-    /// Modulus.
-    pub fn abs(self) -> f64 {
-        self.re.hypot(self.im)
-    }
-
-    /// Principal argument \[rad\] in (-pi, pi].
-    pub fn arg(self) -> f64 {
-        self.im.atan2(self.re)
-    }
-
-    /// Complex conjugate.
-    pub const fn conj(self) -> Self {
-        Self {
-            re: self.re,
-            im: -self.im,
-        }
-    }
-
-    /// `e^z`.
-    pub fn exp(self) -> Self {
-        let m = self.re.exp();
-        Self::new(m * self.im.cos(), m * self.im.sin())
-    }
-
-    /// Multiplication by a real.
-    pub fn scale(self, k: f64) -> Self {
-        Self::new(self.re * k, self.im * k)
-    }
-}
-
-impl Add for Complex {
-    type Output = Self;
-    fn add(self, o: Self) -> Self {
-        Self::new(self.re + o.re, self.im + o.im)
-    }
-}
-
-impl Sub for Complex {
-    type Output = Self;
-    fn sub(self, o: Self) -> Self {
-        Self::new(self.re - o.re, self.im - o.im)
-    }
-}
-
-impl Mul for Complex {
-    type Output = Self;
-    fn mul(self, o: Self) -> Self {
-        Self::new(
-            self.re * o.re - self.im * o.im,
-            self.re * o.im + self.im * o.re,
-        )
-    }
-}
-
-impl Div for Complex {
-    type Output = Self;
-    fn div(self, o: Self) -> Self {
-        // Smith's algorithm: avoids overflow/underflow of |o|^2.
-        if o.re.abs() >= o.im.abs() {
-            let r = o.im / o.re;
-            let d = o.re + o.im * r;
-            Self::new((self.re + self.im * r) / d, (self.im - self.re * r) / d)
-        } else {
-            let r = o.re / o.im;
-            let d = o.re * r + o.im;
-            Self::new((self.re * r + self.im) / d, (self.im * r - self.re) / d)
-        }
-    }
-}
-
-impl Neg for Complex {
-    type Output = Self;
-    fn neg(self) -> Self {
-        Self::new(-self.re, -self.im)
-    }
+/// `j w`, a point on the imaginary axis.
+const fn jw(w: f64) -> Complex {
+    Complex::new(0.0, w)
 }
 
 /// Why an analysis could not be made.
@@ -245,10 +158,10 @@ pub fn open_loop(design: &DcBusDesign, k: f64, w: f64) -> Complex {
         return crate::notch_design::open_loop(design, k, w);
     }
     let g = design.kp * k * process_gain(&design.plant);
-    let s = Complex::jw(w);
+    let s = jw(w);
     let pi = Complex::new(1.0, w * design.ti) / Complex::new(0.0, w * design.ti);
-    let lpf = Complex::real(1.0) / Complex::new(1.0, w * design.tf);
-    pi * lpf * Complex::real(g) / s
+    let lpf = real(1.0) / Complex::new(1.0, w * design.tf);
+    pi * lpf * real(g) / s
 }
 
 /// Unwrapped open-loop phase \[deg\]: `-180 + atan(w Ti) - atan(w Tf)`
@@ -292,7 +205,7 @@ pub fn margins(design: &DcBusDesign, k: f64) -> Result<LoopMargins, AnalysisErro
             range: "> 0 A/V",
         });
     }
-    let mag = |w: f64| open_loop(design, k, w).abs();
+    let mag = |w: f64| open_loop(design, k, w).norm();
     let (mut lo, mut hi) = (1.0_f64, 1.0_f64);
     while mag(lo) < 1.0 {
         lo *= 0.1;
@@ -366,7 +279,7 @@ fn monic_roots(coef: [f64; 3], n: usize) -> [Complex; 3] {
     let b = a2 + r;
     let c = a1 + r * b;
     let (q1, q2) = quadratic_roots(b, c);
-    roots[0] = Complex::real(r);
+    roots[0] = real(r);
     roots[1] = polish_cubic(coef, q1);
     roots[2] = if q2.im != 0.0 && q1.im != 0.0 {
         roots[1].conj()
@@ -378,21 +291,21 @@ fn monic_roots(coef: [f64; 3], n: usize) -> [Complex; 3] {
 
 /// Two Newton steps on the full cubic remove the deflation error.
 fn polish_cubic(coef: [f64; 3], z0: Complex) -> Complex {
-    let [a0, a1, a2] = coef.map(Complex::real);
+    let [a0, a1, a2] = coef.map(real);
     let mut z = z0;
     for _ in 0..3 {
         let f = ((z + a2) * z + a1) * z + a0;
-        let d = (Complex::real(3.0) * z + a2.scale(2.0)) * z + a1;
-        if d.abs() == 0.0 {
+        let d = (real(3.0) * z + a2.scale(2.0)) * z + a1;
+        if d.norm() == 0.0 {
             break;
         }
         let step = f / d;
         // A step larger than the root itself means the root is (nearly)
         // repeated and Newton is ill-conditioned: keep the deflated value.
-        if step.abs().is_nan() || step.abs() >= 1e-3 * z.abs().max(1e-300) {
+        if step.norm().is_nan() || step.norm() >= 1e-3 * z.norm().max(1e-300) {
             break;
         }
-        z = z - step;
+        z -= step;
     }
     z
 }
@@ -403,9 +316,9 @@ fn quadratic_roots(b: f64, c: f64) -> (Complex, Complex) {
     if disc >= 0.0 {
         let q = -0.5 * (b + b.signum() * disc.sqrt());
         if q == 0.0 {
-            (Complex::real(0.0), Complex::real(-b))
+            (real(0.0), real(-b))
         } else {
-            (Complex::real(q), Complex::real(c / q))
+            (real(q), real(c / q))
         }
     } else {
         let im = 0.5 * (-disc).sqrt();
@@ -464,18 +377,18 @@ impl ClosedLoop {
 
     /// `G_vl(jw)`.
     pub fn response(&self, w: f64) -> Complex {
-        let s = Complex::jw(w);
+        let s = jw(w);
         let num = Complex::new(self.g, self.g * self.ti * w);
-        let den = ((s.scale(self.ti * self.tf) + Complex::real(self.ti)) * s
-            + Complex::real(self.g * self.ti))
+        let den = ((s.scale(self.ti * self.tf) + real(self.ti)) * s
+            + real(self.g * self.ti))
             * s
-            + Complex::real(self.g);
+            + real(self.g);
         num / den
     }
 
     /// `|G_vl(jw)|`.
     pub fn magnitude(&self, w: f64) -> f64 {
-        self.response(w).abs()
+        self.response(w).norm()
     }
 
     /// Unwrapped phase of `G_vl(jw)` \[deg\]: 0 at w = 0, continuous in w
@@ -503,7 +416,7 @@ fn monic_den(g: f64, ti: f64, tf: f64) -> ([f64; 3], usize) {
 
 /// `%I3 = 50 |G_vl(j 2 omega_s)|` of a design on its nominal plant (eq. 19).
 pub fn i3_percent(design: &DcBusDesign) -> Result<f64, AnalysisError> {
-    Ok(50.0 * g2ws(design)?.abs())
+    Ok(50.0 * g2ws(design)?.norm())
 }
 
 /// `G_vl(j 2 omega_s)` of a design on its nominal plant.
@@ -661,11 +574,11 @@ impl PowerStep {
                 max_real_part: max_re,
             });
         }
-        let scale_p = poles[..order].iter().map(|z| z.abs()).fold(0.0, f64::max);
+        let scale_p = poles[..order].iter().map(|z| z.norm()).fold(0.0, f64::max);
         let mut min_sep = f64::INFINITY;
         for i in 0..order {
             for j in (i + 1)..order {
-                min_sep = min_sep.min((poles[i] - poles[j]).abs());
+                min_sep = min_sep.min((poles[i] - poles[j]).norm());
             }
         }
         let method = if min_sep < REPEATED_POLE_REL * scale_p {
@@ -677,12 +590,12 @@ impl PowerStep {
         if method == StepMethod::Residues {
             for i in 0..order {
                 let pi = poles[i];
-                let n = (Complex::real(num[2]) * pi + Complex::real(num[1])) * pi
-                    + Complex::real(num[0]);
-                let mut d = Complex::real(1.0);
+                let n = (real(num[2]) * pi + real(num[1])) * pi
+                    + real(num[0]);
+                let mut d = real(1.0);
                 for (j, &pj) in poles[..order].iter().enumerate() {
                     if j != i {
-                        d = d * (pi - pj);
+                        d *= pi - pj;
                     }
                 }
                 residues[i] = n / d;
@@ -740,7 +653,7 @@ impl PowerStep {
         let n = self.order;
         // Balance with D = diag(1, w0, w0^2) and time scale tau = w0 t so the
         // companion matrix has O(1) entries.
-        let w0 = self.poles().iter().map(|z| z.abs()).fold(0.0, f64::max);
+        let w0 = self.poles().iter().map(|z| z.norm()).fold(0.0, f64::max);
         let mut m = [[0.0; 3]; 3];
         for (i, row) in m.iter_mut().enumerate().take(n - 1) {
             row[i + 1] = 1.0;
@@ -760,7 +673,7 @@ impl PowerStep {
     pub fn max_deviation(&self) -> Peak {
         let poles = self.poles();
         let sigma_min = poles.iter().map(|z| -z.re).fold(f64::INFINITY, f64::min);
-        let w_max = poles.iter().map(|z| z.abs()).fold(0.0, f64::max);
+        let w_max = poles.iter().map(|z| z.norm()).fold(0.0, f64::max);
         let im_max = poles.iter().map(|z| z.im.abs()).fold(0.0, f64::max);
         let t_end = 30.0 / sigma_min;
         let mut step = (t_end / 4000.0).min(0.25 / w_max);
@@ -808,7 +721,7 @@ impl PowerStep {
             });
         }
         let poles = self.poles();
-        let w_max = poles.iter().map(|z| z.abs()).fold(0.0, f64::max);
+        let w_max = poles.iter().map(|z| z.norm()).fold(0.0, f64::max);
         let im_max = poles.iter().map(|z| z.im.abs()).fold(0.0, f64::max);
         let mut h = (horizon_s / 512.0).min(0.5 / w_max);
         if im_max > 0.0 {
@@ -953,13 +866,13 @@ mod tests {
         let roots = monic_roots([10.0, 9.0, 4.0], 3);
         let mut found = [false; 3];
         let want = [
-            Complex::real(-2.0),
+            real(-2.0),
             Complex::new(-1.0, 2.0),
             Complex::new(-1.0, -2.0),
         ];
         for r in &roots {
             for (k, w) in want.iter().enumerate() {
-                if (*r - *w).abs() < 1e-12 {
+                if (*r - *w).norm() < 1e-12 {
                     found[k] = true;
                 }
             }
@@ -994,7 +907,7 @@ mod tests {
         let a = Complex::new(3.0, -4.0);
         let b = Complex::new(-1e-3, 7.0);
         let q = (a * b) / b;
-        assert!((q - a).abs() < 1e-14);
+        assert!((q - a).norm() < 1e-14);
     }
 
     #[test]

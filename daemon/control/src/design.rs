@@ -194,7 +194,7 @@ impl LoopShape {
 
     /// `|G_vl(j 2 omega_s)|` when the loop is designed at `omega_n`.
     fn g2ws(self, omega_s: f64, omega_n: f64) -> f64 {
-        self.g_vl(2.0 * omega_s / omega_n).abs()
+        self.g_vl(2.0 * omega_s / omega_n).norm()
     }
 
     /// Supremum of `|G_vl(j 2 omega_s)|` over the accepted bandwidths
@@ -547,7 +547,7 @@ mod tests {
         assert!((d.ti - 9.0 * d.tf).abs() < 1e-15);
         let k = analysis::process_gain(&d.plant);
         // Open-loop crossover at omega_o = omega_n (eq. 27).
-        let l = analysis::open_loop(&d, 1.0, wn).abs();
+        let l = analysis::open_loop(&d, 1.0, wn).norm();
         assert!((l - 1.0).abs() < 1e-12, "{l}");
         assert!((d.kp * k - wn).abs() < 1e-9);
     }
@@ -565,7 +565,7 @@ mod tests {
             for x in [0.01, 0.3, 1.0, 2.0, 20.0] {
                 let a = cl.response(x * d.omega_n);
                 let b = d.shape().g_vl(x);
-                assert!((a - b).abs() < 1e-12 * b.abs().max(1e-6), "{scheme:?} {x}");
+                assert!((a - b).norm() < 1e-12 * b.norm().max(1e-6), "{scheme:?} {x}");
             }
         }
     }
@@ -578,7 +578,7 @@ mod tests {
             Bandwidth::TargetG2ws(0.04),
         ))
         .unwrap();
-        let g = analysis::g2ws(&d).unwrap().abs();
+        let g = analysis::g2ws(&d).unwrap().norm();
         assert!((g - 0.04).abs() < 1e-12, "{g}");
     }
 }

@@ -35,7 +35,7 @@ pub const Q_DEFAULT: f64 = 1.0;
 /// Analog notch response at `w` for centre `w0` and quality factor `q`.
 pub fn notch_response(w: f64, w0: f64, q: f64) -> Complex {
     let re = w0 * w0 - w * w;
-    Complex::real(re) / Complex::new(re, w * w0 / q)
+    Complex::new(re, 0.0) / Complex::new(re, w * w0 / q)
 }
 
 /// The notch centre of a design \[rad/s\]: twice the nominal grid frequency.
@@ -48,7 +48,7 @@ pub fn centre_rad_s(d: &DcBusDesign) -> f64 {
 pub fn open_loop_at(d: &DcBusDesign, k: f64, w: f64, w0: f64) -> Complex {
     let g = d.kp * k * process_gain(&d.plant);
     let pi = Complex::new(1.0, w * d.ti) / Complex::new(0.0, w * d.ti);
-    pi * notch_response(w, w0, d.notch_q) * Complex::real(g) / Complex::jw(w)
+    pi * notch_response(w, w0, d.notch_q) * Complex::new(g, 0.0) / Complex::new(0.0, w)
 }
 
 /// `L(jw)` with the notch at its nominal centre.
@@ -119,7 +119,7 @@ pub fn design(
     let n = notch_response(wc, w0, q);
     let lead = pm_deg.to_radians() - n.arg();
     let ti = lead.tan() / wc;
-    let kp = wc * lead.sin() / (process_gain(plant) * n.abs());
+    let kp = wc * lead.sin() / (process_gain(plant) * n.norm());
     Ok(DcBusDesign {
         scheme: Scheme::Notch,
         plant: *plant,
@@ -194,7 +194,7 @@ fn check(d: &DcBusDesign, k: f64) -> Result<(), AnalysisError> {
 pub fn margins(d: &DcBusDesign, k: f64) -> Result<LoopMargins, AnalysisError> {
     check(d, k)?;
     let w0 = centre_rad_s(d);
-    let f = |w: f64| open_loop_at(d, k, w, w0).abs().ln();
+    let f = |w: f64| open_loop_at(d, k, w, w0).norm().ln();
     const N: usize = 4000;
     let at = |i: usize| w0 * 1e-4 * 1e7_f64.powf(i as f64 / N as f64);
     let mut best: Option<LoopMargins> = None;
@@ -233,14 +233,14 @@ pub fn margins(d: &DcBusDesign, k: f64) -> Result<LoopMargins, AnalysisError> {
 /// `i_p,ref` over `2/V1`) with the notch centred at `w0`.
 pub fn g_vl_at(d: &DcBusDesign, w: f64, w0: f64) -> Complex {
     let l = open_loop_at(d, 1.0, w, w0);
-    l / (Complex::real(1.0) + l)
+    l / (Complex::new(1.0, 0.0) + l)
 }
 
 /// `%I3 = 50 |G_vl(j 2 omega_s)|` (eq. 19) when the grid runs at
 /// `grid_hz` and the notch sits at `notch_centre_hz`: 0 when it is tuned,
 /// what a fixed notch lets through when the grid moves.
 pub fn i3_percent_detuned(d: &DcBusDesign, grid_hz: f64, notch_centre_hz: f64) -> f64 {
-    50.0 * g_vl_at(d, crate::TAU * 2.0 * grid_hz, crate::TAU * notch_centre_hz).abs()
+    50.0 * g_vl_at(d, crate::TAU * 2.0 * grid_hz, crate::TAU * notch_centre_hz).norm()
 }
 
 /// Exact response of `e_v` to a power step with the notch in the loop
@@ -421,7 +421,7 @@ mod tests {
                 "{f} {q}: {m:?}"
             );
             let l = open_loop(&d, 1.0, crate::TAU * f);
-            assert!((l.abs() - 1.0).abs() < 1e-12);
+            assert!((l.norm() - 1.0).abs() < 1e-12);
             assert!((180.0 + l.arg().to_degrees() - 45.0).abs() < 1e-9);
             assert!(is_stable(&d, 1.0) && is_stable(&d, 0.7) && is_stable(&d, 1.3));
             // Tuned, the notch removes 2 omega_s from i_p,ref entirely (eq. 19).

@@ -339,7 +339,7 @@ fn fig10(out: &Path, plant: &DcBusPlant) -> Result<Vec<PathBuf>> {
             let w = |f: f64| std::f64::consts::TAU * f;
             let mag_pts: Vec<(f64, f64)> = freqs
                 .iter()
-                .map(|&f| (f, 20.0 * analysis::open_loop(d, k, w(f)).abs().log10()))
+                .map(|&f| (f, 20.0 * analysis::open_loop(d, k, w(f)).norm().log10()))
                 .collect();
             let phase_pts: Vec<(f64, f64)> = freqs
                 .iter()
