@@ -18,12 +18,17 @@ use crate::cargo;
 pub const RT_CRATES: [&str; 5] = ["vsc-rt", "vsc-tick", "vsc-control", "vsc-proto", "vsc-bus"];
 
 /// What else the RT crates' graph may hold, and why.
-pub const ALLOWED: [(&str, &str); 14] = [
+pub const ALLOWED: [(&str, &str); 16] = [
     (
         "libm",
         "f64 maths of the no_std builds (vsc-control, vsc-proto)",
     ),
     ("thiserror", "typed errors, derive only"),
+    (
+        "num-complex",
+        "complex arithmetic of vsc-control's offline analysis (its std-only design modules, never called by the RT loop; pure arithmetic, no allocation)",
+    ),
+    ("num-traits", "num-complex's numeric traits"),
     ("ringbuf", "the RT loop's preallocated SPSC rings"),
     ("crossbeam-utils", "ringbuf's cache padding"),
     ("libc", "clock_nanosleep, SCHED_FIFO, mlockall (vsc-rt::rt)"),
