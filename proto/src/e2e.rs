@@ -173,6 +173,13 @@ impl E2eReceiver {
         }
     }
 
+    /// The alive counter of the frame classified last, if it had a valid
+    /// CRC and counter: after a usable status, that frame's counter (so a
+    /// receiver reads the counter once, here).
+    pub const fn last_counter(&self) -> Option<Counter> {
+        self.last
+    }
+
     /// Classifies `frame`, received at `now_ns`. The caller routes frames by id;
     /// this checks length, CRC (with the kind's data ID) and counter.
     pub fn check(&mut self, frame: &Frame, now_ns: u64) -> E2eStatus {

@@ -379,9 +379,7 @@ impl ClosedLoop {
     pub fn response(&self, w: f64) -> Complex {
         let s = jw(w);
         let num = Complex::new(self.g, self.g * self.ti * w);
-        let den = ((s.scale(self.ti * self.tf) + real(self.ti)) * s
-            + real(self.g * self.ti))
-            * s
+        let den = ((s.scale(self.ti * self.tf) + real(self.ti)) * s + real(self.g * self.ti)) * s
             + real(self.g);
         num / den
     }
@@ -590,8 +588,7 @@ impl PowerStep {
         if method == StepMethod::Residues {
             for i in 0..order {
                 let pi = poles[i];
-                let n = (real(num[2]) * pi + real(num[1])) * pi
-                    + real(num[0]);
+                let n = (real(num[2]) * pi + real(num[1])) * pi + real(num[0]);
                 let mut d = real(1.0);
                 for (j, &pj) in poles[..order].iter().enumerate() {
                     if j != i {

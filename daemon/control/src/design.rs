@@ -565,7 +565,10 @@ mod tests {
             for x in [0.01, 0.3, 1.0, 2.0, 20.0] {
                 let a = cl.response(x * d.omega_n);
                 let b = d.shape().g_vl(x);
-                assert!((a - b).norm() < 1e-12 * b.norm().max(1e-6), "{scheme:?} {x}");
+                assert!(
+                    (a - b).norm() < 1e-12 * b.norm().max(1e-6),
+                    "{scheme:?} {x}"
+                );
             }
         }
     }

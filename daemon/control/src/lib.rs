@@ -66,6 +66,7 @@ pub mod report;
 pub mod split;
 #[cfg(any(test, feature = "testing"))]
 pub mod testing;
+pub mod wire;
 
 pub use controller::{Controller, ControllerParams, Internals};
 pub use dc_bus::{DcBusDesign, DcBusPlant, Scheme};

@@ -560,7 +560,8 @@ impl<B: Bus> RtLoop<B> {
                 return;
             }
         };
-        let counter = Counter::new(rx.frame.counter()).unwrap_or(Counter::ZERO);
+        // A usable status: the E2E check has read this frame's counter.
+        let counter = self.e2e.last_counter().unwrap_or(Counter::ZERO);
         match status {
             E2eStatus::Initial if !self.started => self.seq = 0,
             _ => self.seq += u64::from(counter.delta_from(self.last_counter).max(1)),
@@ -586,19 +587,11 @@ impl<B: Bus> RtLoop<B> {
         }
         let mut rec = step.record;
         let pwm = step.answer.pwm();
-        let counter = Counter::new(rx.frame.counter()).unwrap_or(Counter::ZERO);
+        // `rx` is the newest usable input (fresh, or held with none newer):
+        // its counter is the one `on_frame` kept.
+        let counter = self.last_counter;
         let f = match step.answer {
-            Answer::Duty {
-                modulation,
-                pwm_enable,
-            } => {
-                let duty = Duty {
-                    modulation,
-                    pwm_enable,
-                    sample_counter: counter,
-                };
-                encode(&duty, self.tx_duty, self.cfg.base).frame
-            }
+            Answer::Duty(d) => encode(&d.to_wire(counter), self.tx_duty, self.cfg.base).frame,
             Answer::Reference {
                 ip_ref,
                 iq_ref,

@@ -15,7 +15,7 @@
 //! 3. after the send the caller reports the tick's times
 //!    ([`Tick::account`]): overruns feed the next tick's observation.
 
-use vsc_control::{Controller, CurrentRefs, OuterLoop};
+use vsc_control::{Controller, CurrentRefs, Duty, OuterLoop};
 use vsc_proto::{DaemonState, Faults, StageReport, TickRecord};
 
 use crate::deadline::{DeadlineMonitor, TickTimes};
@@ -45,12 +45,7 @@ impl Input {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Answer {
     /// Full topology: the modulation index (0 with PWM off) and the enable.
-    Duty {
-        /// Modulation index, -1..1.
-        modulation: f64,
-        /// PWM enabled.
-        pwm_enable: bool,
-    },
+    Duty(Duty),
     /// Split topology: the current references (0 with PWM off) and the
     /// enable.
     Reference {
@@ -67,7 +62,7 @@ impl Answer {
     /// PWM enabled in the answer.
     pub fn pwm(&self) -> bool {
         match *self {
-            Answer::Duty { pwm_enable, .. } => pwm_enable,
+            Answer::Duty(d) => d.enable,
             Answer::Reference { enable, .. } => enable,
         }
     }
@@ -295,18 +290,19 @@ impl Tick {
         }
         let pwm = law_on && v.pwm;
         let answer = match input {
-            Input::Samples(_) => Answer::Duty {
-                modulation: if pwm { m } else { 0.0 },
-                pwm_enable: pwm,
-            },
+            Input::Samples(_) => Answer::Duty(if pwm {
+                Duty { m, enable: true }
+            } else {
+                Duty::OFF
+            }),
             Input::Report(_) => Answer::Reference {
                 ip_ref: if pwm { refs.ip_ref } else { 0.0 },
                 iq_ref: if pwm { refs.iq_ref } else { 0.0 },
                 enable: pwm,
             },
         };
-        if let Answer::Duty { modulation, .. } = answer {
-            rec.m = modulation;
+        if let Answer::Duty(d) = answer {
+            rec.m = d.m;
         }
         rec.faults = self.sup.latched().bits();
         rec.state = self.sup.state().raw();
@@ -349,11 +345,7 @@ fn step_full(
     e2e_errors: u64,
     consecutive_overruns: u64,
 ) -> (TickRecord, Observation, bool, f64, CurrentRefs) {
-    let d = ctl.step(&vsc_control::Samples {
-        v_s: s.v_s,
-        i_s: s.i_s,
-        v_o: s.v_o,
-    });
+    let d = ctl.step(&s.into());
     let st = ctl.internals();
     let obs = Observation {
         v_s: s.v_s,

@@ -49,7 +49,7 @@ impl Emulator {
                     self.pending = if self.latched_off || self.tripped {
                         PWM_OFF
                     } else {
-                        to_plant(d)
+                        PlantDuty::from(&d)
                     };
                 }
             }

@@ -165,7 +165,7 @@ use vsc_control::{Duty as PlantDuty, Samples as CtlSamples};
 use vsc_plant::{Event, Load, Plant, PlantError, PlantParams, Schedule};
 use vsc_proto::{
     CanBase, Counter, DaemonState, Duty, E2eConfig, E2eCounters, E2eReceiver, EmuCommand, EmuFault,
-    Faults, Message, MsgKind, Samples, StageState, StageStatus, decode, encode,
+    Faults, Message, MsgKind, StageState, StageStatus, decode, encode,
 };
 pub use vsc_stage::{Stage, StageCounters, StageError, StageParams};
 
@@ -707,19 +707,19 @@ impl Emulator {
             self.stats.max_vo_v = s.v_o;
         }
         let [st_vs, st_is, st_vo] = self.inj.stuck_sensor;
-        let msg = Samples {
+        let msg = CtlSamples {
             v_s: st_vs.unwrap_or(s.v_s),
             i_s: st_is.unwrap_or(s.i_s),
             v_o: st_vo.unwrap_or(s.v_o),
-            pwm_active: self.applied().enable,
+        }
+        .to_wire(
+            self.applied().enable,
             // What the stage itself detects; EMU_INJECTED only says that
             // a test fault is active (StageStatus), which real hardware
             // would not know about.
-            stage_fault: !Faults::from_bits_truncate(
-                self.faults.bits() & !Faults::EMU_INJECTED.bits(),
-            )
-            .is_empty(),
-        };
+            !Faults::from_bits_truncate(self.faults.bits() & !Faults::EMU_INJECTED.bits())
+                .is_empty(),
+        );
         let bus_off = self.inj.bus_off_periods > 0;
         let dropped = !bus_off && self.inj.drop_samples > 0;
         let repeat = !bus_off && !dropped && self.inj.freeze_counter > 0 && self.stats.periods > 0;
@@ -834,12 +834,5 @@ impl Emulator {
             self.stats.samples_sent += 1;
         }
         Ok(())
-    }
-}
-
-pub(crate) fn to_plant(d: Duty) -> PlantDuty {
-    PlantDuty {
-        m: if d.pwm_enable { d.modulation } else { 0.0 },
-        enable: d.pwm_enable,
     }
 }

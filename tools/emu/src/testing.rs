@@ -19,11 +19,11 @@
 //! These allocate (logs); they are test tools, not RT code.
 
 use vsc_bus::{Bus, BusError, Frame, monotonic_ns};
-use vsc_control::{Controller, CurrentRefs, Duty as PlantDuty, OuterLoop, Samples as CtlSamples};
+use vsc_control::{Controller, CurrentRefs, Duty as PlantDuty, OuterLoop};
 use vsc_plant::{Event, Load, Plant, PlantError, PlantParams, Schedule};
 use vsc_proto::{
-    CanBase, Counter, Duty, E2eConfig, E2eCounters, E2eReceiver, E2eStatus, EmuCommand, Message,
-    MsgKind, Reference, Samples, StageReport, decode, encode,
+    CanBase, Counter, E2eConfig, E2eCounters, E2eReceiver, E2eStatus, EmuCommand, Message, MsgKind,
+    Reference, Samples, StageReport, decode, encode,
 };
 
 /// An `EmuCommand` to send so that it acts before `Samples` number `at_sample`
@@ -109,24 +109,12 @@ pub struct PeerLog {
 
 /// The duty the controller asks for and the `vsc-sim` enabling rule.
 fn control_step(ctl: &mut Controller, s: &Samples) -> PlantDuty {
-    let d = ctl.step(&CtlSamples {
-        v_s: s.v_s,
-        i_s: s.i_s,
-        v_o: s.v_o,
-    });
+    let d = ctl.step(&s.into());
     let st = ctl.internals();
     if !st.enabled && st.locked {
         ctl.set_enabled(true);
     }
     d
-}
-
-fn duty_msg(d: PlantDuty, answering: Counter) -> Duty {
-    Duty {
-        modulation: d.m,
-        pwm_enable: d.enable,
-        sample_counter: answering,
-    }
 }
 
 /// Answers `Samples` on `bus` with `ctl`'s duty (see the module documentation).
@@ -196,7 +184,7 @@ pub fn run_controller_peer<B: Bus>(
         }
         if k < cfg.answer_below || k >= cfg.resume_at {
             let counter = Counter::new(rx.frame.counter()).unwrap_or(Counter::ZERO);
-            bus.send(&encode(&duty_msg(d, counter), duty_counter, cfg.base).frame)?;
+            bus.send(&encode(&d.to_wire(counter), duty_counter, cfg.base).frame)?;
             duty_counter = duty_counter.next();
             log.duty_sent += 1;
         }
@@ -243,13 +231,7 @@ pub fn reference_frames(
             }
         }
         let s = p.sample();
-        let msg = Samples {
-            v_s: s.v_s,
-            i_s: s.i_s,
-            v_o: s.v_o,
-            pwm_active: pending.enable,
-            stage_fault: false,
-        };
+        let msg = s.to_wire(pending.enable, false);
         let frame = encode(&msg, counter, base).frame;
         out.push(frame);
         let seen = match decode(&frame, base) {
@@ -257,12 +239,9 @@ pub fn reference_frames(
             _ => msg,
         };
         let d = control_step(ctl, &seen);
-        let df = encode(&duty_msg(d, counter), Counter::ZERO, base).frame;
+        let df = encode(&d.to_wire(counter), Counter::ZERO, base).frame;
         let next = match decode(&df, base) {
-            Ok(Message::Duty(q)) => PlantDuty {
-                m: if q.pwm_enable { q.modulation } else { 0.0 },
-                enable: q.pwm_enable,
-            },
+            Ok(Message::Duty(q)) => PlantDuty::from(&q),
             _ => PlantDuty::default(),
         };
         p.step(pending, ts);

@@ -101,7 +101,7 @@ impl Emulator {
             self.watchdog_fired();
         }
         self.pending = match self.newest {
-            Some(d) if !self.latched_off && !self.tripped => to_plant(d),
+            Some(d) if !self.latched_off && !self.tripped => PlantDuty::from(&d),
             _ => PWM_OFF,
         };
     }
