@@ -310,6 +310,12 @@ impl Controller {
         Internals::of(self.tick - 1, &self.inner, self.outer.refs(), &self.outer)
     }
 
+    /// `internals().tick` without building the snapshot: the number of the
+    /// tick that ran last (0 before the first).
+    pub fn last_tick(&self) -> u64 {
+        self.tick.saturating_sub(1)
+    }
+
     /// The parameters (with the DC-bus design currently applied).
     pub fn params(&self) -> &ControllerParams {
         &self.params
@@ -500,7 +506,7 @@ mod tests {
     fn internals_describe_the_last_tick() {
         let mut ctl = Controller::new(&params(0.0)).unwrap();
         let st = ctl.internals();
-        assert_eq!(st.tick, 0);
+        assert_eq!((st.tick, ctl.last_tick()), (0, 0));
         assert_eq!((st.vo_ref, st.q_ref), (VO, 0.0));
         assert!(!st.enabled && !st.locked);
         assert_eq!((st.omega, st.theta, st.u, st.m), (0.0, 0.0, 0.0, 0.0));
@@ -513,7 +519,7 @@ mod tests {
             ctl.step(&s);
         }
         let st = ctl.internals();
-        assert_eq!(st.tick, 2);
+        assert_eq!((st.tick, ctl.last_tick()), (2, 2));
         assert!((st.omega / TAU - 50.0).abs() < 1e-9, "{}", st.omega);
         // Enabling shows from the next tick on, which then runs the loops.
         ctl.set_enabled(true);

@@ -175,7 +175,7 @@ impl Tick {
     /// `voltage_divider`-th controller tick (every tick in split).
     pub fn was_slow(&self) -> bool {
         match &self.law {
-            Law::Full(c) => c.internals().tick.is_multiple_of(self.divider),
+            Law::Full(c) => c.last_tick().is_multiple_of(self.divider),
             Law::Split(..) => true,
         }
     }
