@@ -142,8 +142,8 @@ pub enum Command {
 /// A complete, validated parameter set for [`Command::Apply`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ParamUpdate {
-    /// DC-bus setpoint \[V\]: Vo_ref slews to it at `ramp_v_per_s`.
-    pub vo_setpoint: f64,
+    /// The set Vo_ref (`control.vo_ref_v`) \[V\]: the reference in use slews to it at `ramp_v_per_s`.
+    pub vo_ref_v: f64,
     /// Reactive power reference \[var\].
     pub q_ref_var: f64,
     /// A new DC-bus design (scheme and gains), if it changed.
@@ -234,8 +234,8 @@ pub struct Limits {
     pub protect: ProtectParams,
     /// Start-up and restart policy.
     pub supervisor: SupervisorParams,
-    /// Vo_ref setpoint \[V\].
-    pub vo_setpoint: f64,
+    /// The set Vo_ref (`control.vo_ref_v`) \[V\].
+    pub vo_ref_v: f64,
     /// Nominal grid peak \[V\] (a v_s below 5 % of it is no grid, not a
     /// frozen sensor).
     pub v1_nominal: f64,
@@ -284,7 +284,7 @@ impl Supervisor {
             state: DaemonState::Init,
             latched: Faults::NONE,
             tick: 0,
-            vo_ref: lim.vo_setpoint,
+            vo_ref: lim.vo_ref_v,
             ramp_step: lim.supervisor.ramp_v_per_s * lim.dt,
             grid_bad_ticks: 0,
             grid_bad_limit: ticks_of(lim.protect.ride_through_s, lim.dt),
@@ -361,8 +361,8 @@ impl Supervisor {
             }
             Command::Stop => self.stop(),
             Command::Apply(u) => {
-                if u.vo_setpoint.is_finite() && u.vo_setpoint > 0.0 {
-                    self.lim.vo_setpoint = u.vo_setpoint;
+                if u.vo_ref_v.is_finite() && u.vo_ref_v > 0.0 {
+                    self.lim.vo_ref_v = u.vo_ref_v;
                 }
                 None
             }
@@ -496,7 +496,7 @@ impl Supervisor {
                     }
                     transition = Some(if still.is_empty() {
                         self.latched = Faults::NONE;
-                        self.vo_ref = self.lim.vo_setpoint;
+                        self.vo_ref = self.lim.vo_ref_v;
                         self.go(DaemonState::WaitGrid, Cause::Reset)
                     } else {
                         self.go(DaemonState::Fault, Cause::ResetRefused(still))
@@ -511,7 +511,7 @@ impl Supervisor {
                         self.restarts_left -= 1;
                         self.latched = Faults::NONE;
                         self.healthy_ticks = 0;
-                        self.vo_ref = self.lim.vo_setpoint;
+                        self.vo_ref = self.lim.vo_ref_v;
                         transition = Some(self.go(DaemonState::WaitGrid, Cause::AutoRestart));
                     }
                 }
@@ -527,19 +527,19 @@ impl Supervisor {
             }
             DaemonState::WaitGrid => {
                 if self.grid_ready(o) {
-                    self.vo_ref = o.v1.clamp(0.0, self.lim.vo_setpoint);
+                    self.vo_ref = o.v1.clamp(0.0, self.lim.vo_ref_v);
                     transition = Some(self.go(DaemonState::Ramp, Cause::GridReady));
                 }
             }
             DaemonState::Ramp => {
-                self.vo_ref = (self.vo_ref + self.ramp_step).min(self.lim.vo_setpoint);
-                if self.vo_ref >= self.lim.vo_setpoint {
+                self.vo_ref = (self.vo_ref + self.ramp_step).min(self.lim.vo_ref_v);
+                if self.vo_ref >= self.lim.vo_ref_v {
                     transition = Some(self.go(DaemonState::Running, Cause::RampDone));
                 }
             }
             DaemonState::Running => {
                 // A new setpoint is approached at the ramp rate, both ways.
-                let d = self.lim.vo_setpoint - self.vo_ref;
+                let d = self.lim.vo_ref_v - self.vo_ref;
                 self.vo_ref += d.clamp(-self.ramp_step, self.ramp_step);
             }
         }
@@ -597,7 +597,7 @@ mod tests {
                 bus_off_restarts: 0,
                 restart_delay_s: 0.5,
             },
-            vo_setpoint: 400.0,
+            vo_ref_v: 400.0,
             v1_nominal: PEAK,
             dt: DT,
             overrun_limit: 10,
@@ -689,7 +689,7 @@ mod tests {
         let mut s = running();
         let apply = |v: f64| {
             Command::Apply(ParamUpdate {
-                vo_setpoint: v,
+                vo_ref_v: v,
                 q_ref_var: 0.0,
                 design: None,
             })

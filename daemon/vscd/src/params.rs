@@ -207,7 +207,7 @@ impl ParamsCore {
             new_design = Some(d);
         }
         let update = ParamUpdate {
-            vo_setpoint: next.vo_ref_v,
+            vo_ref_v: next.vo_ref_v,
             q_ref_var: next.q_ref_var,
             design: new_design,
         };
@@ -322,7 +322,7 @@ mod tests {
     fn a_new_setpoint_redesigns_for_the_same_target() {
         let c = core(true);
         let (next, u) = c.prepare(br#"{"vo_ref_v": 420}"#).expect("accepted");
-        assert_eq!(u.vo_setpoint, 420.0);
+        assert_eq!(u.vo_ref_v, 420.0);
         let d = u.design.expect("redesigned for the new Vo_ref");
         assert_eq!(d.plant.vo_ref, 420.0);
         // Same %I3 target, same bandwidth shape; the plant gain changed, so Kp did.

@@ -312,7 +312,7 @@ pub fn loop_config(settings: &Settings, timeout_ns: Option<u64>) -> LoopConfig {
         limits: Limits {
             protect: f.protect,
             supervisor: f.supervisor,
-            vo_setpoint: f.rig.controller.vo_ref_v,
+            vo_ref_v: f.rig.controller.vo_ref_v,
             v1_nominal: f.rig.design.plant.v1_peak,
             dt: period_ns as f64 * 1e-9,
             overrun_limit: f.rt.overrun_limit,

@@ -192,7 +192,7 @@ pub struct SummaryStream {
     late_steps: u64,
     timing: DeadlineStats,
     /// The DC-bus reference in use, from the newest record.
-    vo_ref_now: f64,
+    vo_ref_in_use: f64,
 }
 
 impl SummaryStream {
@@ -223,7 +223,7 @@ impl SummaryStream {
             window: None,
             late_steps: 0,
             timing: DeadlineStats::default(),
-            vo_ref_now: plan.vo_ref_v,
+            vo_ref_in_use: plan.vo_ref_v,
             plan,
         }
     }
@@ -236,7 +236,7 @@ impl SummaryStream {
         self.records += 1;
         self.timing.push(r);
         if r.vo_ref.is_finite() && r.vo_ref > 0.0 {
-            self.vo_ref_now = r.vo_ref;
+            self.vo_ref_in_use = r.vo_ref;
         }
         self.first.get_or_insert(r.seq);
         if let Some((ps, pv, pi)) = self.prev {
@@ -303,7 +303,7 @@ impl SummaryStream {
                 self.window = Some(self.window_at(i, cycles));
             }
             self.starts[slot] = Some(i);
-            self.active = Some((slot, StepTracker::new(i, self.vo_ref_now, SETTLING_BAND)));
+            self.active = Some((slot, StepTracker::new(i, self.vo_ref_in_use, SETTLING_BAND)));
             self.next_slot += 1;
         }
     }

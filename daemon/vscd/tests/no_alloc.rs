@@ -52,7 +52,7 @@ fn allocations_in_20k_ticks(timing: Timing, clock: EmuClock) -> u64 {
     spec.plant.vo_ref = 420.0;
     let design = vsc_control::design::design(&spec).expect("design");
     let update = ParamUpdate {
-        vo_setpoint: 420.0,
+        vo_ref_v: 420.0,
         q_ref_var: 500.0,
         design: Some(design),
     };
