@@ -422,11 +422,31 @@ fn a_killed_daemon_leaves_a_recoverable_file() {
             run.ticks.len()
         );
         assert!(lost_s <= 1.25, "lost {lost_s:.3} s");
+        // Every batch the subscriber saw up to the file's end is in it,
+        // whole (on a loaded machine the daemon ticks fewer than 20 000 a
+        // second: count the ticks seen, not the seconds).
+        let mut recovered: Vec<u64> = run.ticks.iter().map(|t| t.seq).collect();
+        recovered.sort_unstable();
+        let in_file = |a: u64, b: u64| {
+            recovered.partition_point(|&q| q <= b) - recovered.partition_point(|&q| q < a)
+        };
+        let covered: Vec<_> = got.spans.iter().filter(|s| s.4 <= last_rec).collect();
+        let seen: usize = covered.iter().map(|s| s.2).sum();
         assert!(
-            run.ticks.len() as f64 >= (got.span_s() - 1.25) * 20_000.0 * 0.99,
-            "{} ticks recovered of {:.2} s seen",
-            run.ticks.len(),
+            seen as f64 >= (got.span_s() - 1.25) * 1000.0,
+            "{seen} ticks seen up to the file's end in {:.2} s",
             got.span_s()
+        );
+        for &&(a, b, n, _, _) in &covered {
+            assert_eq!(
+                in_file(a, b),
+                n,
+                "batch {a}..={b} of {n} ticks seen, not whole in the file"
+            );
+        }
+        eprintln!(
+            "SIGKILL: all {seen} ticks the subscriber saw up to the file's end are in it ({} recovered)",
+            recovered.len()
         );
         // And what was recovered is whole: no gap of a batch inside it.
         let mut seqs: Vec<u64> = run.ticks.iter().map(|t| t.seq).collect();
