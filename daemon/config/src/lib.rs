@@ -6,7 +6,7 @@
 //!    `deny_unknown_fields`, so a misspelt key is an error naming the key;
 //! 2. [`validate`]: checks every value against its accepted range and builds
 //!    the typed parameters of the controller ([`vsc_control::ControllerParams`]),
-//!    the plant ([`vsc_plant::PlantParams`]) and the simulation scenario.
+//!    the plant ([`plant::PlantParams`]) and the simulation scenario.
 //!
 //! [`daemon`] validates the daemon's own tables (`[daemon]`, `[rt]`, `[bus]`,
 //! `[supervisor]`, `[protect]`), [`telemetry`] its non-RT ones
@@ -21,6 +21,7 @@
 //! example files of `config/`.
 
 pub mod daemon;
+pub mod plant;
 pub mod raw;
 pub mod telemetry;
 pub mod validate;

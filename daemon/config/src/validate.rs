@@ -12,8 +12,8 @@ use vsc_control::design::{self, Bandwidth, DcBusDesign, DcBusPlant, DesignSpec, 
 use vsc_control::feasibility::Infeasible;
 use vsc_control::report::DesignReport;
 
+use crate::plant::{Fidelity, GridParams, Harmonic, MAX_HARMONICS, PlantError, PlantParams};
 use vsc_control::{ControllerParams, DesignError};
-use vsc_plant::{Fidelity, GridParams, Harmonic, MAX_HARMONICS, PlantError, PlantParams};
 
 use crate::raw::{RawControl, RawEvent, RawFile, RawPlant, RawScenario};
 

@@ -12,7 +12,7 @@
 //! removed by re-deriving them from `theta` every [`RESYNC_SUBSTEPS`] substeps
 //! and after every frequency change, bounding it to ~1e-13.
 
-use crate::params::{GridParams, MAX_HARMONICS};
+use vsc_config::plant::{GridParams, MAX_HARMONICS};
 
 /// Substeps between two re-derivations of the phasors from `theta`.
 const RESYNC_SUBSTEPS: u32 = 4096;
@@ -355,7 +355,7 @@ impl Cx {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::params::{GridParams, Harmonic};
+    use vsc_config::plant::{GridParams, Harmonic};
 
     #[test]
     fn taylor_rotation_matches_libm() {

@@ -17,15 +17,17 @@
 //! - [`plant`]: the model and its integrator.
 #![forbid(unsafe_code)]
 
-mod error;
 mod grid;
 pub mod load;
-pub mod params;
 pub mod plant;
 pub mod schedule;
 
-pub use error::PlantError;
 pub use load::{CONSTANT_POWER_FLOOR_V, Load, PAPER_LOAD_OHM};
-pub use params::{Fidelity, GridParams, Harmonic, Harmonics, MAX_HARMONICS, PlantParams};
 pub use plant::{EnergyAccount, Plant, PlantState};
 pub use schedule::{Event, Schedule};
+/// The plant's parameters and their errors, defined with the configuration
+/// that makes them (`vsc_config::plant`).
+pub use vsc_config::plant::{
+    self as params, Fidelity, GridParams, Harmonic, Harmonics, MAX_HARMONICS, PlantError,
+    PlantParams,
+};

@@ -6,7 +6,7 @@
 //! constant-power load turns into a resistor below
 //! [`CONSTANT_POWER_FLOOR_V`].
 
-use crate::error::{PlantError, require};
+use vsc_config::plant::{PlantError, require};
 
 /// Below this |v_o| \[V\] a [`Load::ConstantPower`] draws `w v_o / floor^2`
 /// (the resistor that takes `w` at the floor) instead of `w / v_o`.

@@ -58,11 +58,11 @@
 
 use vsc_control::{Duty, Samples};
 
-use crate::error::{PlantError, require};
 use crate::grid::Grid;
 use crate::load::{Load, LoadModel};
-use crate::params::{Fidelity, PlantParams};
 use crate::schedule::{Event, Schedule};
+use vsc_config::plant::{Fidelity, PlantParams};
+use vsc_config::plant::{PlantError, require};
 
 mod rk4;
 mod substeps;

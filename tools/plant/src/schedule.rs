@@ -7,8 +7,8 @@
 //! more than the 1e-9-of-a-sampling-period tolerance used for boundaries.
 //! Entries with equal times are applied in the order given.
 
-use crate::error::{PlantError, require};
 use crate::load::Load;
+use vsc_config::plant::{PlantError, require};
 
 /// A command changing the plant's environment.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -1,4 +1,5 @@
-//! The one error type of vsc-plant.
+//! The one error type of the plant: what its parameters (here) and its
+//! model (`vsc-plant`: loads, events, schedules) refuse.
 //!
 //! Every rejection names the parameter, the offending value and the accepted
 //! range, so a configuration error can be reported to the user verbatim. All
@@ -39,7 +40,7 @@ pub enum PlantError {
     /// More harmonics than the fixed-capacity list holds.
     #[error("at most {max} grid harmonics are supported")]
     TooManyHarmonics {
-        /// The capacity, [`crate::MAX_HARMONICS`].
+        /// The capacity, [`super::MAX_HARMONICS`].
         max: usize,
     },
     /// A schedule entry whose time or event is invalid.
@@ -47,7 +48,7 @@ pub enum PlantError {
         "schedule entry #{index} (t = {t_s} s): {name} = {value} is outside the accepted range {range}"
     )]
     Schedule {
-        /// Position of the entry in the list given to [`crate::Schedule::new`].
+        /// Position of the entry in the list given to `vsc_plant::Schedule::new`.
         index: usize,
         /// The entry's time \[s\].
         t_s: f64,
@@ -61,7 +62,7 @@ pub enum PlantError {
 }
 
 /// `Ok` when `ok` holds, else [`PlantError::OutOfRange`] with these fields.
-pub(crate) fn require(
+pub fn require(
     ok: bool,
     name: &'static str,
     value: f64,

@@ -3,14 +3,14 @@
 //! Defaults are the paper's Table 1 (Ls = 8.2 mH, Rs = 0.68 ohm, Co = 1.1 mF,
 //! f_sw = 10 kHz, 230 V rms / 50 Hz) and Table 7 (measured background
 //! harmonics of the lab grid). Everything is plain data; [`PlantParams::validate`]
-//! is the single place where ranges are enforced, and [`crate::Plant::new`]
+//! is the single place where ranges are enforced, and `vsc_plant::Plant::new`
 //! calls it, so a constructed plant always has valid parameters.
 //!
 //! The ranges are physical sanity bounds that also keep the integrator's
 //! substep count bounded (a step never needs more than a few hundred RK4
 //! substeps), which the real-time emulator relies on.
 
-use crate::error::{PlantError, require};
+use super::error::{PlantError, require};
 
 /// Capacity of the fixed-size harmonic list of [`GridParams`].
 pub const MAX_HARMONICS: usize = 16;
@@ -272,7 +272,7 @@ impl PlantParams {
     }
 
     /// The sampling period `1 / (2 f_sw)` \[s\]: the normal `dt` of
-    /// [`crate::Plant::step`].
+    /// `vsc_plant::Plant::step`.
     pub fn sampling_period_s(&self) -> f64 {
         0.5 / self.f_sw_hz
     }
