@@ -343,6 +343,7 @@ impl Lockstep {
             stall_ns: Arc::clone(&stall),
             input_id,
             owed: Arc::clone(&owed),
+            received: 0,
         };
         let live = Arc::new(Live::default());
         let (queues, taps) = Queues::new(1 << 21, 1024, 16);
@@ -455,8 +456,6 @@ const OWED_CAP: Duration = Duration::from_secs(5);
 struct Owed {
     /// Inputs that left the stage's impairment layer onto the bus.
     passed: std::sync::atomic::AtomicU64,
-    /// Inputs the daemon has received.
-    received: std::sync::atomic::AtomicU64,
     /// Inputs the daemon has finished with.
     settled: std::sync::atomic::AtomicU64,
     /// Waits that gave up after [`OWED_CAP`].
@@ -467,14 +466,6 @@ impl Owed {
     fn owed(&self) -> bool {
         self.passed.load(std::sync::atomic::Ordering::Acquire)
             > self.settled.load(std::sync::atomic::Ordering::Acquire)
-    }
-
-    /// The daemon is done with everything it has received.
-    fn settle(&self) {
-        self.settled.store(
-            self.received.load(Relaxed),
-            std::sync::atomic::Ordering::Release,
-        );
     }
 }
 
@@ -514,15 +505,24 @@ struct Stalling<B: Bus> {
     stall_ns: Arc<std::sync::atomic::AtomicU64>,
     input_id: u16,
     owed: Arc<Owed>,
+    /// Inputs the daemon has received (its thread only).
+    received: u64,
 }
 
 impl<B: Bus> Stalling<B> {
-    fn took(&self, r: &Result<Option<RxFrame>, BusError>) {
+    fn took(&mut self, r: &Result<Option<RxFrame>, BusError>) {
         if let Ok(Some(rx)) = r
             && rx.frame.id == self.input_id
         {
-            self.owed.received.fetch_add(1, Relaxed);
+            self.received += 1;
         }
+    }
+
+    /// The daemon is done with everything it has received.
+    fn settle(&self) {
+        self.owed
+            .settled
+            .store(self.received, std::sync::atomic::Ordering::Release);
     }
 }
 
@@ -537,13 +537,13 @@ impl<B: Bus> Bus for Stalling<B> {
         }
         let r = self.inner.send(f);
         // Queued (or dropped) before the stage can see it settled.
-        self.owed.settle();
+        self.settle();
         r
     }
 
     fn recv_until(&mut self, deadline_ns: u64) -> Result<Option<RxFrame>, BusError> {
         // Back to waiting: whatever it received before is decided.
-        self.owed.settle();
+        self.settle();
         let r = self.inner.recv_until(deadline_ns);
         self.took(&r);
         r

@@ -289,14 +289,25 @@ fn rig_specs(opts: &VmOptions) -> Result<Vec<RigSpec>> {
     // realtime configuration's, with the DC-bus loop at 1 kHz.
     let mut split_realtime = realtime_sets("can-pair-split-realtime");
     split_realtime.extend(split_sets(SPLIT_REALTIME_DIVIDER));
-    let pair = |name, config, lockstep, emu_args, checker, twin, candump| RigSpec {
+    let twin_2khz = |name, on_pair, twin| RigSpec {
+        name,
+        on_pair,
+        config: full_2khz.clone(),
+        lockstep: true,
+        emu_args: "",
+        checker: "lockstep_2khz_run_holds_400_v",
+        twin,
+        example: None,
+        candump: Candump::Off,
+    };
+    let split = |name, config, lockstep, checker, candump| RigSpec {
         name,
         on_pair: true,
         config,
         lockstep,
-        emu_args,
+        emu_args: "--topology split",
         checker,
-        twin,
+        twin: None,
         example: None,
         candump,
     };
@@ -315,43 +326,20 @@ fn rig_specs(opts: &VmOptions) -> Result<Vec<RigSpec>> {
             example: None,
             candump: Candump::Off,
         },
-        RigSpec {
-            on_pair: false,
-            ..pair(
-                VCAN_2KHZ_RIG_TEST,
-                full_2khz.clone(),
-                true,
-                "",
-                "lockstep_2khz_run_holds_400_v",
-                None,
-                Candump::Off,
-            )
-        },
-        pair(
-            CAN_PAIR_RIG_TEST,
-            full_2khz,
-            true,
-            "",
-            "lockstep_2khz_run_holds_400_v",
-            Some(VCAN_2KHZ_RIG_TEST),
-            Candump::Off,
-        ),
-        pair(
+        twin_2khz(VCAN_2KHZ_RIG_TEST, false, None),
+        twin_2khz(CAN_PAIR_RIG_TEST, true, Some(VCAN_2KHZ_RIG_TEST)),
+        split(
             SPLIT_PAIR_RIG_TEST,
             rig_config(&example(2), &split_lockstep)?,
             true,
-            "--topology split",
             "split_lockstep_run_holds_400_v",
-            None,
             Candump::Log,
         ),
-        pair(
+        split(
             SPLIT_PAIR_REALTIME_TEST,
             rig_config(&realtime_2khz, &split_realtime)?,
             false,
-            "--topology split",
             "realtime_run_holds_400_v",
-            None,
             Candump::Off,
         ),
     ])
