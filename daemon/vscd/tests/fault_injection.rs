@@ -377,10 +377,34 @@ fn consecutive_deadline_overruns_trip_at_the_limit() {
     let seq = o.trip_sample().expect("tripped");
     assert_eq!(o.trip_faults(), Faults::DEADLINE_OVERRUN, "{:?}", o.events);
     let after = seq.saturating_sub(FAULT_SAMPLE);
-    // The harness switches the stall within a few samples of 12 000.
+    // The first stalled answer is the one to sample 12 000 (the first the
+    // stage sends after the count): from there every tick overruns, and an
+    // overrun is seen by the next tick's supervisor, so the 100th in a row
+    // trips at 12 100. Ticks just before that overran on their own (the
+    // harness wakes at that count; a shared machine) join the run and trip
+    // it that many earlier: those whose answer came within 20 us of the
+    // period's end are counted as possibly overrunning.
+    let period_ns = 50_000;
+    let stalled = |r: &&vsc_proto::TickRecord| r.seq >= FAULT_SAMPLE && r.seq < seq;
     assert!(
-        (100..=130).contains(&after),
-        "tripped {after} samples after the stall"
+        o.records
+            .iter()
+            .filter(stalled)
+            .all(|r| u64::from(r.response_ns) >= 200_000),
+        "a stalled tick answered within the stall"
+    );
+    let lead = o
+        .records
+        .iter()
+        .rev()
+        .filter(|r| r.seq < FAULT_SAMPLE)
+        .take_while(|r| u64::from(r.response_ns) + 20_000 >= period_ns)
+        .count() as u64;
+    assert!(
+        (100u64.saturating_sub(lead)..=130).contains(&after),
+        "tripped at sample {seq}, {after} after the stall at {FAULT_SAMPLE} \
+         ({lead} possibly overrunning just before): {:?}",
+        o.events
     );
     assert_eq!(o.enabled_after_trip_time(), 0);
     assert!(o.outcome.latched_at_stop.contains(Faults::DEADLINE_OVERRUN));

@@ -168,7 +168,9 @@ pub enum ImpairAction {
     /// Set the stage-side delay \[ns\].
     StageDelayNs(u64),
     /// Make every send of the daemon block this long \[ns\] (a stalled RT
-    /// thread: each tick then overruns its period).
+    /// thread: each tick then overruns its period), from its answer to the
+    /// first input the stage sends after the count (never to one before,
+    /// however the threads are scheduled).
     DaemonStallNs(u64),
 }
 
@@ -291,7 +293,7 @@ impl Lockstep {
             MsgKind::Samples
         });
         let owed = Arc::new(Owed::default());
-        let stall = Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let stall = Arc::new(Stall::default());
         let emu_stop = Arc::new(AtomicBool::new(false));
         let tap = Tap {
             inner: Impaired::new(
@@ -310,7 +312,7 @@ impl Lockstep {
             gate: Arc::clone(&gate),
             gate_timeouts: Arc::clone(&gate_timeouts),
             owed: Arc::clone(&owed),
-            stall_ns: Arc::clone(&stall),
+            stall: Arc::clone(&stall),
             stop: Arc::clone(&emu_stop),
         };
         let emu_stop2 = Arc::clone(&emu_stop);
@@ -340,7 +342,7 @@ impl Lockstep {
 
         let daemon_bus = Stalling {
             inner: Impaired::new(daemon_end, Arc::clone(&daemon_ctl), 0x5EED_0002, 4096),
-            stall_ns: Arc::clone(&stall),
+            stall: Arc::clone(&stall),
             input_id,
             owed: Arc::clone(&owed),
             received: 0,
@@ -380,7 +382,7 @@ impl Lockstep {
                     ImpairAction::DaemonDropPpm(p) => daemon_ctl.set_drop_ppm(p),
                     ImpairAction::StageCorruptPpm(p) => stage_ctl.set_corrupt_ppm(p),
                     ImpairAction::StageDelayNs(d) => stage_ctl.set_delay_ns(d),
-                    ImpairAction::DaemonStallNs(d) => stall.store(d, Relaxed),
+                    ImpairAction::DaemonStallNs(d) => stall.set(d, stage_sent),
                 }
                 ai += 1;
                 gate.store(gate_at(ri, ai), std::sync::atomic::Ordering::Release);
@@ -497,12 +499,40 @@ impl<B: Bus> Bus for Passing<B> {
     }
 }
 
+/// An injected stall of the daemon's sends: how long \[ns\] (0: none), and
+/// the count of inputs after which it starts (the daemon's answers to
+/// inputs up to that count are not stalled).
+#[derive(Default)]
+struct Stall {
+    ns: std::sync::atomic::AtomicU64,
+    after_inputs: std::sync::atomic::AtomicU64,
+}
+
+impl Stall {
+    fn set(&self, ns: u64, after_inputs: u64) {
+        self.after_inputs
+            .store(after_inputs, std::sync::atomic::Ordering::Release);
+        self.ns.store(ns, std::sync::atomic::Ordering::Release);
+    }
+
+    fn is_set(&self) -> bool {
+        self.ns.load(std::sync::atomic::Ordering::Acquire) > 0
+    }
+
+    /// The stall \[ns\] of a send made after `received` inputs.
+    fn for_send(&self, received: u64) -> u64 {
+        let ns = self.ns.load(std::sync::atomic::Ordering::Acquire);
+        let after = self.after_inputs.load(std::sync::atomic::Ordering::Acquire);
+        if ns > 0 && received > after { ns } else { 0 }
+    }
+}
+
 /// The daemon's bus end, whose sends can be made to block (busy-wait, so
 /// the stall is at least what was asked on any scheduler), and which tells
 /// [`Owed`] what the daemon has received and finished with.
 struct Stalling<B: Bus> {
     inner: B,
-    stall_ns: Arc<std::sync::atomic::AtomicU64>,
+    stall: Arc<Stall>,
     input_id: u16,
     owed: Arc<Owed>,
     /// Inputs the daemon has received (its thread only).
@@ -528,7 +558,7 @@ impl<B: Bus> Stalling<B> {
 
 impl<B: Bus> Bus for Stalling<B> {
     fn send(&mut self, f: &Frame) -> Result<(), BusError> {
-        let d = self.stall_ns.load(Relaxed);
+        let d = self.stall.for_send(self.received);
         if d > 0 {
             let t0 = vsc_bus::monotonic_ns();
             while vsc_bus::monotonic_ns() - t0 < d {
@@ -574,7 +604,7 @@ struct Tap<B: Bus> {
     owed: Arc<Owed>,
     /// The daemon's injected send stall: while one is set the stage keeps
     /// its plain answer wait (the stall is what is under test).
-    stall_ns: Arc<std::sync::atomic::AtomicU64>,
+    stall: Arc<Stall>,
     /// The emulator's stop.
     stop: Arc<AtomicBool>,
 }
@@ -623,7 +653,7 @@ impl<B: Bus> Bus for Tap<B> {
                 self.log(&rx);
                 return Ok(Some(rx));
             }
-            if !owed || self.stall_ns.load(Relaxed) > 0 || self.stop.load(Relaxed) {
+            if !owed || self.stall.is_set() || self.stop.load(Relaxed) {
                 return Ok(None);
             }
             if t0.elapsed() > OWED_CAP {
