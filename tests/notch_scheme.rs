@@ -90,7 +90,20 @@ fn three_schemes_compared_at_1_1_and_0_47_mf() {
         assert!(imp.dv_disconnect_v < conv.dv_disconnect_v);
         assert!(notch.dv_connect_v < imp.dv_connect_v && imp.dv_connect_v < conv.dv_connect_v);
         let s = |r: &Row| r.settle_disconnect_s.expect("settles");
-        assert!(s(&notch) < s(&imp) && s(&imp) < s(&conv));
+        assert!(imp.tripped.is_empty() && notch.tripped.is_empty());
+        if co > 1e-3 {
+            assert!(conv.tripped.is_empty(), "{:?}", conv.tripped);
+            assert!(s(&notch) < s(&imp) && s(&imp) < s(&conv));
+        } else {
+            // At 0.47 mF the conventional PI overshoots past
+            // protect.vo_max_v (1.2 Vo_ref = 480 V) at the disconnect
+            // (about 98 V without the trip) and the supervisor the
+            // simulation runs latches overvoltage: PWM off, no settling.
+            assert_eq!(conv.tripped, ["overvoltage"]);
+            assert!(conv.settle_disconnect_s.is_none());
+            assert!(conv.dv_disconnect_v > 79.0, "{}", conv.dv_disconnect_v);
+            assert!(s(&notch) < s(&imp));
+        }
         // %I3: the first two at their 2 % design point, the notch far below.
         assert!(notch.i3579[0] < 0.25 * imp.i3579[0].min(conv.i3579[0]));
         assert!((1.8..2.3).contains(&imp.i3579[0]) && (1.8..2.3).contains(&conv.i3579[0]));

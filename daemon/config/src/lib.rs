@@ -31,6 +31,6 @@ pub mod validate;
 pub use vsc_control::feasibility;
 
 pub use validate::{
-    Action, ConfigError, Event, ModelKind, Rig, Scenario, SimConfig, Topology, load_file,
+    Action, ConfigError, Event, ModelKind, Rig, Scenario, Sensing, SimConfig, Topology, load_file,
     parse_str, validate_rig,
 };

@@ -446,6 +446,10 @@ pub struct RawScenario {
     pub analysis_window_s: [f64; 2],
     /// Maximum integration substep of the plant \[s\].
     pub max_substep_s: Option<f64>,
+    /// "ideal" (the controller sees the plant's samples as computed) or
+    /// "wire" (as the CAN frames carry them, quantised).
+    #[serde(default = "d_sensing")]
+    pub sensing: String,
     /// Timed events.
     #[serde(default)]
     pub events: Vec<RawEvent>,
@@ -509,6 +513,10 @@ fn d_current_bandwidth_hz() -> f64 {
 fn d_true() -> bool {
     true
 }
+fn d_sensing() -> String {
+    "ideal".into()
+}
+
 fn d_model() -> String {
     "switched".into()
 }

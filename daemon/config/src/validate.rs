@@ -12,6 +12,9 @@ use vsc_control::design::{self, Bandwidth, DcBusDesign, DcBusPlant, DesignSpec, 
 use vsc_control::feasibility::Infeasible;
 use vsc_control::report::DesignReport;
 
+use vsc_tick::params::{ProtectParams, SupervisorParams};
+use vsc_tick::supervisor::Limits;
+
 use crate::plant::{Fidelity, GridParams, Harmonic, MAX_HARMONICS, PlantError, PlantParams};
 use vsc_control::{ControllerParams, DesignError};
 
@@ -205,6 +208,21 @@ pub struct Scenario {
     pub analysis_window_s: [f64; 2],
     /// Events in time order.
     pub events: Vec<Event>,
+    /// What the controller sees of the plant's samples.
+    pub sensing: Sensing,
+}
+
+/// What the simulated controller sees of the plant (`scenario.sensing`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Sensing {
+    /// The samples as the plant model computes them (the paper's
+    /// simulation).
+    #[default]
+    Ideal,
+    /// The samples, the duty and the split topology's references as the
+    /// CAN frames carry them (v_o and v_s to 0.02 V, i_s to 2 mA, m to
+    /// 1/32767): the run the daemon and the emulated stage make.
+    Wire,
 }
 
 /// A whole validated configuration.
@@ -232,6 +250,31 @@ pub struct SimConfig {
     /// Accepted but worth saying (printed on stderr by the programs), as
     /// `DaemonFile::warnings`.
     pub warnings: Vec<String>,
+    /// The file's protections (`[protect]`): the simulation runs the
+    /// daemon's supervisor with them.
+    pub protect: ProtectParams,
+    /// The file's start-up and restart policy (`[supervisor]`).
+    pub supervisor: SupervisorParams,
+}
+
+impl SimConfig {
+    /// The rig part (design, controller, plant, topology).
+    pub fn rig(&self) -> Rig {
+        Rig {
+            design_spec: self.design_spec,
+            design: self.design,
+            controller: self.controller,
+            plant: self.plant,
+            topology: self.topology,
+        }
+    }
+
+    /// The supervisor's limits the simulation runs with: the daemon's
+    /// ([`Rig::limits`]) without deadline overruns (a simulation has no
+    /// clock to miss).
+    pub fn limits(&self) -> Limits {
+        self.rig().limits(self.protect, self.supervisor, 0)
+    }
 }
 
 /// The text of a configuration file and its stem (the default name).
@@ -307,6 +350,55 @@ pub struct Rig {
 }
 
 pub use vsc_tick::params::Topology;
+
+impl Rig {
+    /// The sampling period \[ns\] (`control.f_sample_hz`, rounded to the
+    /// nanosecond: the period every loop of the daemon and the simulation
+    /// runs on).
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.controller.f_sample_hz).round() as u64
+    }
+
+    /// The period of the daemon's tick \[ns\]: the sampling period in the
+    /// full topology, the DC-bus loop's (`voltage_divider` sampling
+    /// periods) in the split one.
+    pub fn loop_period_ns(&self) -> u64 {
+        match self.topology {
+            Topology::Full => self.period_ns(),
+            Topology::Split => self.period_ns() * u64::from(self.controller.voltage_divider),
+        }
+    }
+
+    /// Which of the tick's inputs are DC-bus loop ticks: every
+    /// `voltage_divider`-th sample in the full topology, every report in
+    /// the split one.
+    pub fn tick_voltage_divider(&self) -> u32 {
+        match self.topology {
+            Topology::Full => self.controller.voltage_divider,
+            Topology::Split => 1,
+        }
+    }
+
+    /// The supervisor's limits of this rig with `protect`, `supervisor`
+    /// and `overrun_limit` (0: overruns never trip): the one constructor the
+    /// daemon's loop and the simulation both use, so both run on the same
+    /// figures to the last bit (the tick period as the loop counts it).
+    pub fn limits(
+        &self,
+        protect: ProtectParams,
+        supervisor: SupervisorParams,
+        overrun_limit: u32,
+    ) -> Limits {
+        Limits {
+            protect,
+            supervisor,
+            vo_ref_v: self.controller.vo_ref_v,
+            v1_nominal: self.design.plant.v1_peak,
+            dt: self.loop_period_ns() as f64 * 1e-9,
+            overrun_limit,
+        }
+    }
+}
 
 /// Highest DC-bus reference \[V\].
 pub const MAX_VO_REF_V: f64 = 1000.0;
@@ -443,6 +535,7 @@ fn file_key_error(e: ControlError, spec: &DesignSpec, c: &ControllerParams) -> C
 /// scenario.
 pub fn validate(raw: RawFile, default_name: &str) -> Result<SimConfig, ConfigError> {
     let file = crate::daemon::validate_daemon(&raw, default_name)?;
+    let (protect, supervisor) = (file.protect, file.supervisor);
     let name = file.name;
     let report = file.report;
     let warnings = file.warnings;
@@ -483,6 +576,8 @@ pub fn validate(raw: RawFile, default_name: &str) -> Result<SimConfig, ConfigErr
         topology,
         report,
         warnings,
+        protect,
+        supervisor,
     })
 }
 
@@ -731,6 +826,17 @@ fn scenario(s: &RawScenario, v1_peak: f64, grid_freq: f64) -> Result<Scenario, C
             ));
         }
     };
+    let sensing = match s.sensing.as_str() {
+        "ideal" => Sensing::Ideal,
+        "wire" => Sensing::Wire,
+        other => {
+            return Err(out_of_range(
+                "scenario.sensing",
+                format!("\"{other}\""),
+                "\"ideal\" or \"wire\"",
+            ));
+        }
+    };
     let duration = within("scenario.duration_s", s.duration_s, 1e-3, 3600.0)?;
     let vo_init = match s.vo_init_v {
         Some(v) => within("scenario.vo_init_v", v, 0.0, 1000.0)?,
@@ -773,6 +879,7 @@ fn scenario(s: &RawScenario, v1_peak: f64, grid_freq: f64) -> Result<Scenario, C
         vo_init_v: vo_init,
         analysis_window_s: window,
         events,
+        sensing,
     })
 }
 

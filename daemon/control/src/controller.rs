@@ -118,8 +118,7 @@ pub struct Internals {
 
 impl Internals {
     /// The snapshot of the two halves after tick `tick`, with `refs` the
-    /// references the current loop used (the one place both cascades,
-    /// [`Controller`] and [`crate::SplitController`], assemble it).
+    /// references the current loop used (the one place it is assembled).
     pub(crate) fn of(tick: u64, inner: &InnerLoops, refs: CurrentRefs, outer: &OuterLoop) -> Self {
         let pll = inner.pll();
         Internals {
@@ -282,6 +281,11 @@ impl Controller {
     /// validates commands).
     pub fn set_vo_ref(&mut self, v: f64) {
         self.outer.set_vo_ref(v);
+    }
+
+    /// The DC-bus voltage reference in use \[V\].
+    pub fn vo_ref(&self) -> f64 {
+        self.outer.vo_ref()
     }
 
     /// New reactive power reference \[var\], applied at the next voltage-loop

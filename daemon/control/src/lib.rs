@@ -20,8 +20,8 @@
 //!   the split topology), [`outer`]: the DC-bus loop and i_q,ref at the
 //!   outer rate (the daemon's share);
 //! - [`controller`]: the whole cascade of the full topology (inner every
-//!   tick, outer every Nth tick); [`split`]: the split topology's cascade
-//!   in one process (the outer loop one tick behind, as over the wire);
+//!   tick, outer every Nth tick; the split topology's halves are
+//!   `vsc-stage`'s firmware and `vsc-tick`'s DC-bus law, joined by frames);
 //! - [`design`]: the extended symmetrical optimum and the conventional
 //!   second-order design (section 4, eqs. 12-13, 22-27);
 //! - [`analysis`]: |G_vl(jw)|, %I3 (eq. 19), exact power-step responses
@@ -63,7 +63,6 @@ pub mod pll;
 pub mod pr;
 #[cfg(feature = "std")]
 pub mod report;
-pub mod split;
 #[cfg(any(test, feature = "testing"))]
 pub mod testing;
 pub mod wire;
@@ -74,7 +73,6 @@ pub use dc_bus::{DcBusDesign, DcBusPlant, Scheme};
 pub use design::{Bandwidth, DesignError, DesignSpec, Margin};
 pub use inner::{CurrentRefs, InnerLoops, InnerParams};
 pub use outer::{OuterLoop, OuterParams};
-pub use split::SplitController;
 
 /// One set of measurements sampled synchronously with the PWM: what a
 /// `Samples` frame carries.

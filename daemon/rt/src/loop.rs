@@ -692,7 +692,7 @@ impl<B: Bus> RtLoop<B> {
         let now = self.clock.now_ns();
         self.faults_seen.insert(t.latched);
         if t.from != t.to && matches!(t.to, DaemonState::Fault | DaemonState::Shutdown) {
-            self.tick.halt();
+            // The tick has halted the law; the loop sends PWM off now.
             self.hold_until_ns = now.saturating_add(self.cfg.safe_hold_ns);
             // PWM off at once, not at the next sample.
             self.send_pwm_off();

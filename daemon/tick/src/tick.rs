@@ -228,27 +228,44 @@ impl Tick {
             }
             self.updates_applied += 1;
         }
-        self.sup.command(c)
+        let t = self.sup.command(c);
+        self.halt_on(t)
     }
 
     /// A trip the loop detected itself (CAN timeout, bus-off).
     pub fn trip(&mut self, f: Faults) -> Option<Transition> {
-        self.sup.trip(f)
+        let t = self.sup.trip(f);
+        self.halt_on(t)
     }
 
     /// The input stream's E2E error total changed (checked on every
     /// rejected frame: with every frame bad no tick runs).
     pub fn rx_errors(&mut self, total: u64) -> Option<Transition> {
-        self.sup.rx_errors(total)
+        let t = self.sup.rx_errors(total);
+        self.halt_on(t)
     }
 
     /// Stop: the supervisor's Shutdown.
     pub fn stop(&mut self) -> Option<Transition> {
-        self.sup.stop()
+        let t = self.sup.stop();
+        self.halt_on(t)
     }
 
-    /// On entry to Fault or Shutdown: the law off and at rest.
-    pub fn halt(&mut self) {
+    /// A transition into Fault or Shutdown halts the law (every way the
+    /// supervisor can get there goes through here).
+    fn halt_on(&mut self, t: Option<Transition>) -> Option<Transition> {
+        if let Some(t) = t
+            && t.from != t.to
+            && matches!(t.to, DaemonState::Fault | DaemonState::Shutdown)
+        {
+            self.halt();
+        }
+        t
+    }
+
+    /// The law off and at rest (done by the tick on entry to Fault or
+    /// Shutdown).
+    fn halt(&mut self) {
         match &mut self.law {
             Law::Full(ctl) => {
                 ctl.set_enabled(false);
@@ -312,7 +329,7 @@ impl Tick {
         Step {
             answer,
             record: rec,
-            transition: v.transition,
+            transition: self.halt_on(v.transition),
         }
     }
 
@@ -332,6 +349,14 @@ impl Tick {
     /// The latched faults now.
     pub fn latched(&self) -> Faults {
         self.sup.latched()
+    }
+
+    /// The DC-bus reference in use \[V\] (the supervisor's ramp).
+    pub fn vo_ref(&self) -> f64 {
+        match &self.law {
+            Law::Full(c) => c.vo_ref(),
+            Law::Split(_, law) => law.outer.vo_ref(),
+        }
     }
 }
 

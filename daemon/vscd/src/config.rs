@@ -119,21 +119,15 @@ pub struct Settings {
 }
 
 impl Settings {
-    /// Sampling period \[ns\].
+    /// Sampling period \[ns\] ([`vsc_config::Rig::period_ns`]).
     pub fn period_ns(&self) -> u64 {
-        (1e9 / self.file.rig.controller.f_sample_hz).round() as u64
+        self.file.rig.period_ns()
     }
 
-    /// Period of the daemon's RT loop \[ns\]: the sampling period in the
-    /// full topology, the DC-bus loop's (`voltage_divider` sampling
-    /// periods) in the split one.
+    /// Period of the daemon's RT loop \[ns\]
+    /// ([`vsc_config::Rig::loop_period_ns`]).
     pub fn loop_period_ns(&self) -> u64 {
-        match self.file.rig.topology {
-            vsc_config::Topology::Full => self.period_ns(),
-            vsc_config::Topology::Split => {
-                self.period_ns() * u64::from(self.file.rig.controller.voltage_divider)
-            }
-        }
+        self.file.rig.loop_period_ns()
     }
 }
 

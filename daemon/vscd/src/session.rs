@@ -38,7 +38,7 @@ use crate::summary::{
     RecordingFailed, RecordingFigures, RunFacts, StepSchedule, StreamPlan, Summary,
     TelemetryFigures, summarize,
 };
-use crate::supervisor::{Command, Limits};
+use crate::supervisor::Command;
 
 /// Capacity of the RT -> recorder ring (3.3 s at 20 kHz).
 const RING_CAPACITY: usize = 1 << 16;
@@ -201,10 +201,7 @@ impl RunReport {
             &RunFacts {
                 name: &f.name,
                 rt: rt_line.split(';').next().unwrap_or(""),
-                voltage_divider: match f.rig.topology {
-                    Topology::Full => f.rig.controller.voltage_divider,
-                    Topology::Split => 1,
-                },
+                voltage_divider: f.rig.tick_voltage_divider(),
                 events: &self.events,
                 split: f.rig.topology == Topology::Split,
             },
@@ -303,20 +300,10 @@ pub fn loop_config(settings: &Settings, timeout_ns: Option<u64>) -> LoopConfig {
         overrun_limit: f.rt.overrun_limit,
         max_delta: SAMPLES_MAX_DELTA,
         // Split: every tick of the daemon's loop is a DC-bus loop tick.
-        voltage_divider: match f.rig.topology {
-            Topology::Full => f.rig.controller.voltage_divider,
-            Topology::Split => 1,
-        },
+        voltage_divider: f.rig.tick_voltage_divider(),
         grid_freq_hz: f.rig.plant.grid.f_hz,
         topology: f.rig.topology,
-        limits: Limits {
-            protect: f.protect,
-            supervisor: f.supervisor,
-            vo_ref_v: f.rig.controller.vo_ref_v,
-            v1_nominal: f.rig.design.plant.v1_peak,
-            dt: period_ns as f64 * 1e-9,
-            overrun_limit: f.rt.overrun_limit,
-        },
+        limits: f.rig.limits(f.protect, f.supervisor, f.rt.overrun_limit),
         safe_hold_ns: (f.supervisor.safe_hold_s * 1e9).round() as u64,
     }
 }

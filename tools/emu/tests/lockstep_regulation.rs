@@ -4,7 +4,8 @@
 //!
 //! Three checks: the `Samples` frames equal, bit for bit, those of the
 //! bus-free reference loop with the same wire quantisation; the bus voltage
-//! tracks the unquantised `vsc-sim` run closely; and it is regulated to
+//! tracks the unquantised `vsc-sim` run closely from the steady state
+//! before the load on; and it is regulated to
 //! 400 V +- 2 % (mean over the loaded window, and after disconnection).
 
 mod common;
@@ -71,12 +72,16 @@ fn lockstep_over_loopback_reproduces_the_simulation_and_regulates() {
     );
     assert_eq!(log.frames.len(), reference.len());
 
-    // 2. Close to the unquantised simulation (which vsc-sim runs).
+    // 2. Close to the unquantised simulation (which vsc-sim runs) once
+    // both regulate: the peer enables at PLL lock with Vo_ref at once, the
+    // simulation runs the daemon's start-up (WaitGrid, then Vo_ref slewed
+    // at 1000 V/s), so the two agree from the steady state before the load
+    // on (the exact equality with the daemon is `vscd`'s sim_equality test).
     let (report, w) = vsc_sim::run(&cfg).expect("example2 simulates");
-    let max_dev = log
-        .v_o
+    let from = idx(&cfg, 0.6);
+    let max_dev = log.v_o[from..]
         .iter()
-        .zip(&w.v_o)
+        .zip(&w.v_o[from..])
         .map(|(a, b)| (a - b).abs())
         .fold(0.0, f64::max);
     println!(

@@ -8,9 +8,10 @@
 //! - the phase margin at V1 x 0.7 / 1.0 / 1.3 (the analysis of Fig. 10);
 //! - a 30 % grid sag of 500 ms at 960 W (the ride-through the paper says
 //!   was not examined for the notch): the bus-voltage excursion, the peak
-//!   line current, and whether the daemon's default protections
-//!   (undervoltage 0.8 x grid peak, overvoltage 1.2 x Vo_ref, overcurrent
-//!   25 A) would stay quiet;
+//!   line current, and whether the daemon's protections (the supervisor
+//!   the simulation runs, with the file's `[protect]`: by default
+//!   undervoltage 0.8 x grid peak, overvoltage 1.2 x Vo_ref, overcurrent
+//!   25 A) stay quiet;
 //! - a +-1 Hz grid frequency step at 960 W: the bus-voltage excursion, and
 //!   the steady-state %I3 at 49 and 51 Hz beside the %I3 a fixed notch
 //!   (centred at 100 Hz) would let through (eq. 19 with the notch
@@ -25,13 +26,6 @@ use vsc_plant::Fidelity;
 
 use crate::min_co::{self, MinCoError};
 use crate::runner::RunOptions;
-
-/// Undervoltage trip of the daemon's defaults, per unit of the grid peak.
-pub const VO_MIN_PU_OF_PEAK: f64 = 0.8;
-/// Overvoltage trip of the daemon's defaults, per unit of Vo_ref.
-pub const VO_MAX_PU_OF_REF: f64 = 1.2;
-/// Overcurrent trip of the daemon's defaults \[A\].
-pub const I_MAX_A: f64 = 25.0;
 
 /// The schemes compared, in table order.
 pub const SCHEMES: [Scheme; 3] = [Scheme::Conventional, Scheme::Improved, Scheme::Notch];
@@ -53,6 +47,10 @@ pub struct Row {
     pub dv_disconnect_v: f64,
     /// Settling after disconnect \[s\].
     pub settle_disconnect_s: Option<f64>,
+    /// The protections that tripped in the paper's sequence (empty: none;
+    /// after a trip PWM is off and the figures that follow are the bus
+    /// without control).
+    pub tripped: Vec<&'static str>,
     /// %I3, %I5, %I7, %I9 at 960 W.
     pub i3579: [f64; 4],
     /// THD at 960 W \[%\].
@@ -63,7 +61,7 @@ pub struct Row {
     pub sag_vo_range_v: [f64; 2],
     /// Sag: peak |i_s| \[A\].
     pub sag_is_peak_a: f64,
-    /// Sag: no default protection would trip.
+    /// Sag: no protection tripped.
     pub sag_rides_through: bool,
     /// Frequency steps +1 and -1 Hz: largest |avg(v_o) - Vo_ref| \[V\].
     pub freq_step_dv_v: [f64; 2],
@@ -160,12 +158,11 @@ pub fn row(
             },
         ];
     }
-    let (_, w) = crate::run(&sag)?;
+    let (sag_report, w) = crate::run(&sag)?;
     let (_, lo, hi) = excursion(&w, 1.2, vo_ref);
     let k0 = (1.2 / w.dt) as usize;
     let is_peak = w.i_s[k0..].iter().fold(0.0_f64, |m, x| m.max(x.abs()));
-    let v1 = cfg.design.plant.v1_peak;
-    let rides = lo > VO_MIN_PU_OF_PEAK * v1 && hi < VO_MAX_PU_OF_REF * vo_ref && is_peak < I_MAX_A;
+    let rides = sag_report.faults.is_empty();
     // Frequency steps at 1.2 s.
     let mut fdv = [0.0; 2];
     for (out, df) in fdv.iter_mut().zip([1.0, -1.0]) {
@@ -215,6 +212,7 @@ pub fn row(
         settle_connect_s: c.settling_s,
         dv_disconnect_v: d.deviation_v,
         settle_disconnect_s: d.settling_s,
+        tripped: r.faults.clone(),
         i3579: [
             r.harmonics.i3,
             r.harmonics.i5,

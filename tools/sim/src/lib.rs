@@ -1,13 +1,17 @@
 //! vsc-sim: the software-in-the-loop simulation of vsc-hil.
 //!
-//! The same [`vsc_control::Controller`] the daemon runs is stepped at the
-//! paper's rates (sampling and current loop 20 kHz, DC-bus loop 4 kHz) against
-//! the [`vsc_plant::Plant`], with the one-period transport delay of the real
-//! rig: the duty computed from the samples of period k is applied by the power
-//! stage during period k + 1.
+//! The daemon's own tick ([`vsc_tick::tick::Tick`]: the controller and the
+//! supervisor with its start-up and protections), and in the split topology
+//! the stage firmware ([`vsc_stage::Stage`]), are stepped at the paper's
+//! rates (sampling and current loop 20 kHz, DC-bus loop 4 kHz) against the
+//! [`vsc_plant::Plant`], with the one-period transport delay of the real
+//! rig: the duty computed from the samples of period k is applied by the
+//! power stage during period k + 1. With `scenario.sensing = "wire"` the
+//! run is `vscd --emulate --lockstep`'s sample for sample.
 //!
 //! - [`runner`]: steps a validated [`vsc_config::SimConfig`] scenario and
-//!   records the waveforms;
+//!   records the waveforms; [`deployed`]: the control side of a period (the
+//!   tick, the stage, the frames between them);
 //! - [`metrics`]: the run's figures (bus-voltage deviation and settling on the
 //!   half-cycle moving average, line-current harmonics by FFT over whole grid
 //!   cycles, mean i_p,ref, ripple) — pure functions on recorded samples, reused
@@ -20,6 +24,7 @@
 
 pub mod comparison;
 pub mod compliance;
+pub mod deployed;
 pub mod metrics;
 pub mod min_co;
 pub mod runner;

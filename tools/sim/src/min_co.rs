@@ -150,6 +150,7 @@ pub fn variant(
         vo_init_v: plant.v1_peak,
         analysis_window_s: [1.2, 1.6],
         events: Vec::new(),
+        sensing: vsc_config::Sensing::Ideal,
     });
     sc.model = ModelKind::Averaged;
     sc.duration_s = 2.4;

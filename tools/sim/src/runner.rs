@@ -1,32 +1,36 @@
-//! Steps a scenario: controller against plant at the sampling rate.
+//! Steps a scenario: the deployed control path ([`crate::deployed`]: the
+//! daemon's tick with its supervisor, and the stage firmware in the split
+//! topology) against the plant at the sampling rate.
 //!
-//! Timing of one period k (t_k = k / f_sample), as on the rig:
-//! 1. the scenario events due at t_k are applied (plant commands and
-//!    controller setpoints);
+//! Timing of one period k (t_k = k dt, dt the daemon's sampling period), as
+//! on the rig and in `vscd --emulate --lockstep`:
+//! 1. the scenario events due at t_k are applied (plant commands at once;
+//!    `vo_ref_v` / `q_ref_var` as a parameter set at the next voltage-loop
+//!    boundary, as a remote set acts);
 //! 2. the plant is sampled (v_s, i_s, v_o at the carrier peak/valley);
-//! 3. the controller computes the duty from those samples;
+//! 3. the control computes the duty from those samples;
 //! 4. the plant advances to t_{k+1} with the duty computed in period k - 1.
 //!
 //! 3 and 4 do not depend on each other, and the loop issues 4 first (see
 //! there). [`run_with`] can skip recording the waveforms ([`RunOptions`]);
 //! the report is the same either way.
 //!
-//! PWM is enabled once the PLL reports lock (until then the bridge is a diode
-//! rectifier), which stands in for the supervisor's WaitGrid state.
-//!
-//! `control.topology` picks the cascade: [`Controller`] (full: the DC-bus
-//! loop's output feeds the same tick's current loop) or
-//! [`SplitController`] (split: the stage's inner loops and the daemon's
-//! outer loop, whose references act from the next tick, as over the wire).
+//! The start-up is the daemon's: PWM off (the bridge a diode rectifier)
+//! until the PLL locks with the grid in its window and the bus precharged
+//! (WaitGrid), then Vo_ref slews from v_o to its setpoint (Ramp), then
+//! Run; a protection that trips latches PWM off for the rest of the run
+//! (the report says which and when).
 
 use std::time::Instant;
 
 use serde::Serialize;
 use thiserror::Error;
-use vsc_config::{Action, ModelKind, SimConfig, Topology};
-use vsc_control::{Controller, Duty, Internals, Samples, SplitController};
+use vsc_config::{Action, ModelKind, Sensing, SimConfig};
+use vsc_control::Duty;
 use vsc_plant::{Event as PlantEvent, Load, Plant, PlantError, Schedule};
+use vsc_proto::DaemonState;
 
+use crate::deployed::Deployed;
 use crate::metrics::{self, Harmonics, StepMetrics};
 
 /// Why a simulation could not run.
@@ -41,58 +45,9 @@ pub enum SimError {
     /// The plant rejected its parameters.
     #[error(transparent)]
     Plant(#[from] PlantError),
-}
-
-/// The control cascade of the configured topology.
-enum Cascade {
-    Full(Controller),
-    Split(SplitController),
-}
-
-impl Cascade {
-    fn new(cfg: &SimConfig) -> Result<Cascade, SimError> {
-        Ok(match cfg.topology {
-            Topology::Full => Cascade::Full(Controller::new(&cfg.controller)?),
-            Topology::Split => Cascade::Split(SplitController::new(&cfg.controller)?),
-        })
-    }
-
-    #[inline]
-    fn step(&mut self, s: &Samples) -> Duty {
-        match self {
-            Cascade::Full(c) => c.step(s),
-            Cascade::Split(c) => c.step(s),
-        }
-    }
-
-    #[inline]
-    fn internals(&self) -> Internals {
-        match self {
-            Cascade::Full(c) => c.internals(),
-            Cascade::Split(c) => c.internals(),
-        }
-    }
-
-    fn set_enabled(&mut self, on: bool) {
-        match self {
-            Cascade::Full(c) => c.set_enabled(on),
-            Cascade::Split(c) => c.set_enabled(on),
-        }
-    }
-
-    fn set_q_ref(&mut self, q: f64) {
-        match self {
-            Cascade::Full(c) => c.set_q_ref(q),
-            Cascade::Split(c) => c.set_q_ref(q),
-        }
-    }
-
-    fn set_vo_ref(&mut self, v: f64) {
-        match self {
-            Cascade::Full(c) => c.set_vo_ref(v),
-            Cascade::Split(c) => c.set_vo_ref(v),
-        }
-    }
+    /// The split topology's stage rejected its parameters.
+    #[error("stage: {0}")]
+    Stage(vsc_stage::StageError),
 }
 
 /// Waveforms sampled at every period (the samples the controller saw and
@@ -119,6 +74,10 @@ pub struct Waveforms {
     pub is_ref: Vec<f64>,
     /// Modulation index.
     pub m: Vec<f64>,
+    /// The daemon tick's record of every tick, as `vscd` records them
+    /// (every period in the full topology, every report in the split one;
+    /// `seq` the tick's input count, `t_ns` and the timings 0).
+    pub ticks: Vec<vsc_proto::TickRecord>,
 }
 
 /// The report of one run (`vsc sim --json` prints it).
@@ -132,6 +91,16 @@ pub struct SimReport {
     pub scheme: &'static str,
     /// "full" or "split" (`control.topology`).
     pub topology: &'static str,
+    /// "ideal" or "wire" (`scenario.sensing`).
+    pub sensing: &'static str,
+    /// When the supervisor reached Run (start-up done) \[s\].
+    pub running_at_s: Option<f64>,
+    /// When a protection tripped \[s\] (PWM off from then on).
+    pub trip_at_s: Option<f64>,
+    /// The supervisor's state at the end ("running" when nothing tripped).
+    pub state_at_end: &'static str,
+    /// The faults latched at the end (the protections' names).
+    pub faults: Vec<&'static str>,
     /// Natural frequency of the DC-bus design \[Hz\].
     pub natural_freq_hz: f64,
     /// Bus capacitance \[F\].
@@ -232,12 +201,14 @@ pub fn run(cfg: &SimConfig) -> Result<(SimReport, Waveforms), SimError> {
 /// Run the scenario of `cfg` with `opts` (see [`RunOptions`]).
 pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Waveforms), SimError> {
     let sc = cfg.scenario.as_ref().ok_or(SimError::NoScenario)?;
-    let mut ctl = Cascade::new(cfg)?;
+    let mut ctl = Deployed::new(cfg)?;
     let mut plant = Plant::new(&cfg.plant, sc.vo_init_v, Load::Open, Schedule::empty())?;
     // The report has no energy figures; the trajectory is the same without
     // the plant's energy integrals.
     plant.set_energy_accounting(false);
-    let dt = 1.0 / cfg.controller.f_sample_hz;
+    // The daemon's sampling period, as its loop counts it (the plant's
+    // `0.5 / f_sw` is the same number).
+    let dt = cfg.rig().period_ns() as f64 * 1e-9;
     let n = (sc.duration_s / dt).round() as usize;
     let record = opts.record_waveforms;
 
@@ -303,6 +274,7 @@ pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Wavefo
         })
         .collect();
     let mut pending = Duty::default();
+    let (mut running_at, mut trip_at) = (None, None);
     let start = Instant::now();
     for k in 0..n {
         while next_event < fire.len() && fire[next_event] <= k {
@@ -317,10 +289,11 @@ pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Wavefo
                 Action::LoadOpen => plant.apply(PlantEvent::SetLoad(Load::Open))?,
                 Action::GridScale(s) => plant.apply(PlantEvent::GridScale(s))?,
                 Action::GridFreqHz(f) => plant.apply(PlantEvent::GridFreq(f))?,
-                Action::QRefVar(q) => ctl.set_q_ref(q),
-                Action::VoRefV(v) => ctl.set_vo_ref(v),
+                a @ (Action::QRefVar(_) | Action::VoRefV(_)) => {
+                    ctl.set(a);
+                }
             }
-            let vo_ref = ctl.internals().vo_ref;
+            let vo_ref = ctl.vo_ref();
             if ev.action.is_load_change() {
                 // Each load step is measured until the next one.
                 if let Some(t) = step.take() {
@@ -340,11 +313,15 @@ pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Wavefo
         // one, so it does not wait for the controller: issued first, the two
         // dependency chains (RK4 and the PLL loop) overlap in the CPU.
         plant.step(pending, dt);
-        let d = ctl.step(&s);
-        let st = ctl.internals();
-        if !st.enabled && st.locked {
-            ctl.set_enabled(true);
+        let out = ctl.period(&s, pending.enable);
+        if let Some(t) = out.transition {
+            match t.to {
+                DaemonState::Running if running_at.is_none() => running_at = Some(k as f64 * dt),
+                DaemonState::Fault if trip_at.is_none() => trip_at = Some(k as f64 * dt),
+                _ => {}
+            }
         }
+        let (d, s) = (out.duty, out.seen);
         let a = avg.push(s.v_o);
         if let Some(t) = step.as_mut() {
             t.push(k, a);
@@ -355,14 +332,18 @@ pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Wavefo
             w.t.push(k as f64 * dt);
             w.v_s.push(s.v_s);
             w.i_s.push(s.i_s);
-            w.ip_ref.push(st.ip_ref);
-            w.iq_ref.push(st.iq_ref);
-            w.is_ref.push(st.is_ref);
+            w.ip_ref.push(out.refs[0]);
+            w.iq_ref.push(out.refs[1]);
+            w.is_ref.push(out.is_ref);
             w.m.push(d.m);
+            if let Some(mut r) = out.record {
+                r.seq = w.ticks.len() as u64;
+                w.ticks.push(r);
+            }
         } else if (i0..i1).contains(&k) {
             win_v_s.push(s.v_s);
             win_i_s.push(s.i_s);
-            win_ip_ref.push(st.ip_ref);
+            win_ip_ref.push(out.refs[0]);
             win_v_o.push(s.v_o);
         }
         pending = d;
@@ -412,6 +393,14 @@ pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Wavefo
         },
         scheme: cfg.design.scheme.name(),
         topology: cfg.topology.label(),
+        sensing: match sc.sensing {
+            Sensing::Ideal => "ideal",
+            Sensing::Wire => "wire",
+        },
+        running_at_s: running_at,
+        trip_at_s: trip_at,
+        state_at_end: ctl.state().label(),
+        faults: ctl.latched().names().collect(),
         natural_freq_hz: cfg.design.omega_n / core::f64::consts::TAU,
         co_f: cfg.design.plant.co,
         load_steps,

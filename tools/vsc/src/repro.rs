@@ -146,7 +146,11 @@ fn comparison(dir: &Path, md: &mut String) -> Result<Vec<vsc_sim::comparison::Ro
             r.dv_connect_v,
             settle(r.settle_connect_s),
             r.dv_disconnect_v,
-            settle(r.settle_disconnect_s),
+            if r.tripped.is_empty() {
+                settle(r.settle_disconnect_s)
+            } else {
+                format!("trip: {}", r.tripped.join(", "))
+            },
             r.i3579[0],
             r.i3579[1],
             r.i3579[2],

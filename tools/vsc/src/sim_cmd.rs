@@ -113,6 +113,20 @@ pub fn format_report(r: &vsc_sim::SimReport) -> String {
             );
         }
     };
+    let _ = writeln!(
+        s,
+        "  start-up: {} sensing, Run (Vo_ref ramped, PWM on) at {}; {}",
+        r.sensing,
+        r.running_at_s
+            .map_or("- (never)".to_string(), |t| format!("{t:.4} s")),
+        match r.trip_at_s {
+            None => format!("nothing tripped, {} at the end", r.state_at_end),
+            Some(t) => format!(
+                "TRIPPED at {t:.4} s: {} latched, PWM off from then on",
+                r.faults.join(", ")
+            ),
+        }
+    );
     step(&mut s, "connect", &r.connect);
     step(&mut s, "disconnect", &r.disconnect);
     let h = &r.harmonics;
