@@ -1,6 +1,6 @@
 //! The emulated power stage and a controller over a real vcan interface, in
 //! lockstep: `vsc-emu`'s [`Emulator`] on one `SocketCanBus`, design example
-//! 2's controller on another, 0.5 s of plant time with the paper's 960 W
+//! 2's tick (the daemon's controller and supervisor) on another, 0.5 s of plant time with the paper's 960 W
 //! load connected at 0.25 s by an `EmuCommand` frame.
 //!
 //! Checks: every `Samples` frame equals, bit for bit, the bus-free
@@ -17,7 +17,6 @@ use std::sync::atomic::AtomicBool;
 use std::thread;
 
 use vsc_bus::{SocketCanBus, SocketCanOptions, monotonic_ns};
-use vsc_control::Controller;
 use vsc_emu::alloc_count::{CountingAlloc, allocations_on_this_thread};
 use vsc_emu::testing::{PeerConfig, PeerEvent, reference_frames, run_controller_peer};
 use vsc_emu::{EmuClock, EmuConfig, Emulator};
@@ -77,7 +76,7 @@ fn emulator_and_controller_regulate_in_lockstep_over_vcan() {
 
     let mut peer_cfg = PeerConfig::new(base, n);
     peer_cfg.events = events.clone();
-    let mut ctl = Controller::new(&cfg.controller).expect("valid controller");
+    let mut ctl = cfg.tick().expect("valid controller");
     let peer = thread::spawn(move || {
         let log = run_controller_peer(&mut peer_bus, &mut ctl, &peer_cfg);
         (log, peer_bus.stats())
@@ -127,7 +126,7 @@ fn emulator_and_controller_regulate_in_lockstep_over_vcan() {
 
     // Bit-exact against the bus-free reference.
     let vo0 = ecfg.vo0_v;
-    let mut ref_ctl = Controller::new(&cfg.controller).expect("valid controller");
+    let mut ref_ctl = cfg.tick().expect("valid controller");
     let reference =
         reference_frames(&cfg.plant, vo0, base, &mut ref_ctl, &events, n).expect("valid plant");
     let first_diff = log.frames.iter().zip(&reference).position(|(a, b)| a != b);
@@ -231,7 +230,7 @@ fn controller_process_drives_the_vsc_emu_binary() {
     let base = CanBase::new(PROCESS_TEST_BASE).expect("valid base");
     let cfg = example2();
     let mut bus = open(base, &[MsgKind::Samples, MsgKind::StageStatus]);
-    let mut ctl = Controller::new(&cfg.controller).expect("valid controller");
+    let mut ctl = cfg.tick().expect("valid controller");
     let mut pc = PeerConfig::new(base, N);
     // The emulator process starts after this one.
     pc.idle_timeout_ns = 30_000_000_000;
@@ -245,7 +244,7 @@ fn controller_process_drives_the_vsc_emu_binary() {
     );
     assert!(log.completed, "saw {} of {N} samples", log.frames.len());
     let vo0 = cfg.scenario.as_ref().expect("scenario").vo_init_v;
-    let mut ref_ctl = Controller::new(&cfg.controller).expect("valid controller");
+    let mut ref_ctl = cfg.tick().expect("valid controller");
     let reference =
         reference_frames(&cfg.plant, vo0, base, &mut ref_ctl, &[], N).expect("valid plant");
     let first_diff = log.frames.iter().zip(&reference).position(|(a, b)| a != b);

@@ -14,6 +14,7 @@ use vsc_control::report::DesignReport;
 
 use vsc_tick::params::{ProtectParams, SupervisorParams};
 use vsc_tick::supervisor::Limits;
+use vsc_tick::tick::Tick;
 
 use crate::plant::{Fidelity, GridParams, Harmonic, MAX_HARMONICS, PlantError, PlantParams};
 use vsc_control::{ControllerParams, DesignError};
@@ -274,6 +275,20 @@ impl SimConfig {
     /// clock to miss).
     pub fn limits(&self) -> Limits {
         self.rig().limits(self.protect, self.supervisor, 0)
+    }
+
+    /// The daemon's tick of this configuration (its controller, topology,
+    /// rates and [`Self::limits`]): what the simulation and the test peers
+    /// run.
+    pub fn tick(&self) -> Result<Tick, ControlError> {
+        let rig = self.rig();
+        Ok(Tick::new(
+            vsc_control::Controller::new(&self.controller)?,
+            self.limits(),
+            self.topology,
+            rig.tick_voltage_divider(),
+            rig.loop_period_ns(),
+        ))
     }
 }
 

@@ -1,10 +1,12 @@
 //! A minimal controller peer and a bus-free reference loop, for the
 //! lockstep tests of this crate and the vcan smoke test.
 //!
-//! Not the daemon: [`run_controller_peer`] answers each `Samples` frame with
-//! the `Duty` a [`vsc_control::Controller`] computes (enabling it once the
-//! PLL locks, as `vsc-sim` does), sends scheduled `EmuCommand`s, and records
-//! what it saw, including each `Samples` frame's E2E classification (and,
+//! Not the daemon's loop, but its tick: [`run_controller_peer`] answers each
+//! `Samples` frame with the `Duty` a [`vsc_tick::tick::Tick`] computes (the
+//! daemon's controller and supervisor: WaitGrid, Ramp, Run, protections;
+//! `vsc_config::SimConfig::tick` builds the one `vsc sim` runs; or, for
+//! the stage's own recovery paths, an [`Unlatched`] controller), sends
+//! scheduled `EmuCommand`s, and records what it saw, including each `Samples` frame's E2E classification (and,
 //! with [`PeerConfig::e2e_discard`], it ignores unusable frames as the
 //! daemon does). [`reference_frames`] runs the same controller against the
 //! same plant in one thread, with the samples and the modulation passed
@@ -19,12 +21,13 @@
 //! These allocate (logs); they are test tools, not RT code.
 
 use vsc_bus::{Bus, BusError, Frame, monotonic_ns};
-use vsc_control::{Controller, CurrentRefs, Duty as PlantDuty, OuterLoop};
+use vsc_control::{CurrentRefs, Duty as PlantDuty, OuterLoop};
 use vsc_plant::{Event, Load, Plant, PlantError, PlantParams, Schedule};
 use vsc_proto::{
     CanBase, Counter, E2eConfig, E2eCounters, E2eReceiver, E2eStatus, EmuCommand, Message, MsgKind,
     Reference, Samples, StageReport, decode, encode,
 };
+use vsc_tick::tick::{Answer, Input, Tick};
 
 /// An `EmuCommand` to send so that it acts before `Samples` number `at_sample`
 /// (0-based) is taken: it goes out just before the `Duty` answering
@@ -107,20 +110,46 @@ pub struct PeerLog {
     pub completed: bool,
 }
 
-/// The duty the controller asks for and the `vsc-sim` enabling rule.
-fn control_step(ctl: &mut Controller, s: &Samples) -> PlantDuty {
-    let d = ctl.step(&s.into());
-    let st = ctl.internals();
-    if !st.enabled && st.locked {
-        ctl.set_enabled(true);
-    }
-    d
+/// What a peer answers each sample with.
+pub trait PeerLaw {
+    /// The duty for the decoded samples `s`.
+    fn duty(&mut self, s: &Samples) -> PlantDuty;
 }
 
-/// Answers `Samples` on `bus` with `ctl`'s duty (see the module documentation).
-pub fn run_controller_peer<B: Bus>(
+/// The daemon's tick (full topology): its controller behind its
+/// supervisor, which latches the stage's faults.
+impl PeerLaw for Tick {
+    fn duty(&mut self, s: &Samples) -> PlantDuty {
+        match self.step(&Input::Samples(*s), 0).answer {
+            Answer::Duty(d) => d,
+            Answer::Reference { .. } => unreachable!("the peer runs the full topology"),
+        }
+    }
+}
+
+/// A bare controller enabled once its PLL locks, that latches nothing: for
+/// the tests of the stage's own recovery (after its PWM watchdog fired, the
+/// next enabled `Duty` re-enables it), which the daemon would not send
+/// before a fault reset.
+#[derive(Clone, Debug)]
+pub struct Unlatched(pub vsc_control::Controller);
+
+impl PeerLaw for Unlatched {
+    fn duty(&mut self, s: &Samples) -> PlantDuty {
+        let d = self.0.step(&s.into());
+        let st = self.0.internals();
+        if !st.enabled && st.locked {
+            self.0.set_enabled(true);
+        }
+        d
+    }
+}
+
+/// Answers `Samples` on `bus` with `law`'s duty (see the module
+/// documentation).
+pub fn run_controller_peer<B: Bus, L: PeerLaw>(
     bus: &mut B,
-    ctl: &mut Controller,
+    ctl: &mut L,
     cfg: &PeerConfig,
 ) -> Result<PeerLog, BusError> {
     let cap = usize::try_from(cfg.max_samples.min(1 << 22)).unwrap_or(0);
@@ -175,7 +204,7 @@ pub fn run_controller_peer<B: Bus>(
         if cfg.e2e_discard && !status.is_usable() {
             continue;
         }
-        let mut d = control_step(ctl, &s);
+        let mut d = ctl.duty(&s);
         if k >= cfg.disable_from {
             d = PlantDuty {
                 m: 0.0,
@@ -193,7 +222,7 @@ pub fn run_controller_peer<B: Bus>(
     Ok(log)
 }
 
-/// The `Samples` frames an emulator in lockstep sends when `ctl` answers
+/// The `Samples` frames an emulator in lockstep sends when `law` answers
 /// every one of `n` samples and the load commands of `events` are applied
 /// as [`PeerEvent`]s say (grid commands are not modelled here):
 /// the plant stepped with the duty of the previous sample, samples and
@@ -202,7 +231,7 @@ pub fn reference_frames(
     plant: &PlantParams,
     vo0_v: f64,
     base: CanBase,
-    ctl: &mut Controller,
+    law: &mut impl PeerLaw,
     events: &[PeerEvent],
     n: u64,
 ) -> Result<Vec<Frame>, PlantError> {
@@ -238,7 +267,7 @@ pub fn reference_frames(
             Ok(Message::Samples(q)) => q,
             _ => msg,
         };
-        let d = control_step(ctl, &seen);
+        let d = law.duty(&seen);
         let df = encode(&d.to_wire(counter), Counter::ZERO, base).frame;
         let next = match decode(&df, base) {
             Ok(Message::Duty(q)) => PlantDuty::from(&q),

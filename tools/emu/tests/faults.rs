@@ -35,6 +35,9 @@ struct Run {
 
 /// Runs `periods` lockstep periods against the controller peer, which
 /// expects `peer_samples` decodable `Samples`; `setup` adjusts both sides.
+/// The peer latches nothing ([`unlatched`]): what is under test is the
+/// stage's side of each fault and its recovery (a daemon would latch the
+/// stage's watchdog fault and wait for a reset).
 fn run(
     events: Vec<PeerEvent>,
     periods: u64,
@@ -49,7 +52,7 @@ fn run(
     let mut emu = Emulator::new(&emu_config(&cfg, EmuClock::Lockstep, pwm_timeout_ns))
         .expect("valid emulator");
     setup(&mut pc, &mut emu);
-    let mut ctl = controller(&cfg);
+    let mut ctl = unlatched(&cfg);
     let peer = thread::spawn(move || {
         let log = run_controller_peer(&mut peer_bus, &mut ctl, &pc);
         // Kept open until the emulator is done.
@@ -227,7 +230,7 @@ fn delay_samples_holds_each_frame_and_leaves_the_lockstep_trajectory_unchanged()
         &cfg.plant,
         emu_config(&cfg, EmuClock::Lockstep, MS).vo0_v,
         BASE,
-        &mut controller(&cfg),
+        &mut unlatched(&cfg),
         &events,
         N,
     )

@@ -1,11 +1,11 @@
 //! Lockstep over the in-process bus reproduces the simulation: example 2's
-//! controller in a peer thread, the paper's load sequence (960 W connected at
+//! tick (the daemon's controller and supervisor) in a peer thread, the paper's load sequence (960 W connected at
 //! 0.8 s, disconnected at 1.6 s) sent as `EmuCommand` frames.
 //!
 //! Three checks: the `Samples` frames equal, bit for bit, those of the
 //! bus-free reference loop with the same wire quantisation; the bus voltage
-//! tracks the unquantised `vsc-sim` run closely from the steady state
-//! before the load on; and it is regulated to
+//! tracks the unquantised `vsc-sim` run closely, start-up included; and it
+//! is regulated to
 //! 400 V +- 2 % (mean over the loaded window, and after disconnection).
 
 mod common;
@@ -72,16 +72,13 @@ fn lockstep_over_loopback_reproduces_the_simulation_and_regulates() {
     );
     assert_eq!(log.frames.len(), reference.len());
 
-    // 2. Close to the unquantised simulation (which vsc-sim runs) once
-    // both regulate: the peer enables at PLL lock with Vo_ref at once, the
-    // simulation runs the daemon's start-up (WaitGrid, then Vo_ref slewed
-    // at 1000 V/s), so the two agree from the steady state before the load
-    // on (the exact equality with the daemon is `vscd`'s sim_equality test).
+    // 2. Close to the unquantised simulation (which vsc-sim runs with the
+    // same tick: the start-up through the supervisor included).
     let (report, w) = vsc_sim::run(&cfg).expect("example2 simulates");
-    let from = idx(&cfg, 0.6);
-    let max_dev = log.v_o[from..]
+    let max_dev = log
+        .v_o
         .iter()
-        .zip(&w.v_o[from..])
+        .zip(&w.v_o)
         .map(|(a, b)| (a - b).abs())
         .fold(0.0, f64::max);
     println!(
@@ -89,7 +86,7 @@ fn lockstep_over_loopback_reproduces_the_simulation_and_regulates() {
         report.vo_mean_v
     );
     assert!(
-        max_dev < 0.5,
+        max_dev < 0.1,
         "bus run departs from the simulation by {max_dev} V"
     );
 

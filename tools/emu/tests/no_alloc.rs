@@ -52,7 +52,8 @@ fn allocations_during(clock: EmuClock) -> (u64, vsc_emu::EmuStats) {
     };
     pc.answer_below = 2_000;
     pc.resume_at = 2_000 + gap;
-    let mut ctl = controller(&cfg);
+    // The stage's watchdog fires and recovers: a peer that latches nothing.
+    let mut ctl = unlatched(&cfg);
     let peer = thread::spawn(move || {
         let log = run_controller_peer(&mut peer_bus, &mut ctl, &pc);
         (log, peer_bus)

@@ -32,7 +32,8 @@ fn lockstep_watchdog_disables_pwm_within_the_timeout_and_recovers() {
     let mut peer_cfg = PeerConfig::new(BASE, N);
     peer_cfg.answer_below = STOP_AT;
     peer_cfg.resume_at = RESUME_AT;
-    let mut ctl = controller(&cfg);
+    // It recovers on the next enabled Duty: a peer that latches nothing.
+    let mut ctl = unlatched(&cfg);
     let peer = thread::spawn(move || run_controller_peer(&mut peer_bus, &mut ctl, &peer_cfg));
     let mut emu = Emulator::new(&emu_config(&cfg, EmuClock::Lockstep, TIMEOUT)).expect("valid");
     let stats = emu

@@ -19,7 +19,7 @@
 //! No plant here: [`crate::runner`] samples and steps it.
 
 use vsc_config::{Action, Sensing, SimConfig, Topology};
-use vsc_control::{Controller, Duty, Samples};
+use vsc_control::{Duty, Samples};
 use vsc_proto::{
     CanBase, Counter, DaemonState, Faults, Message, Reference, StageReport, TickRecord, decode,
     encode,
@@ -81,15 +81,7 @@ impl Deployed {
     /// The tick of `cfg` (its controller, topology and the daemon's limits
     /// from `[protect]` and `[supervisor]`).
     pub fn new(cfg: &SimConfig) -> Result<Deployed, SimError> {
-        let rig = cfg.rig();
-        let ctl = Controller::new(&cfg.controller)?;
-        let tick = Tick::new(
-            ctl,
-            cfg.limits(),
-            cfg.topology,
-            rig.tick_voltage_divider(),
-            rig.loop_period_ns(),
-        );
+        let tick = cfg.tick()?;
         let base = CanBase::DEFAULT;
         let side = match cfg.topology {
             Topology::Full => Side::Full {

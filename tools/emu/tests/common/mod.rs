@@ -6,7 +6,6 @@
 use std::path::PathBuf;
 
 use vsc_config::SimConfig;
-use vsc_control::Controller;
 use vsc_emu::testing::PeerEvent;
 use vsc_emu::{EmuClock, EmuConfig};
 use vsc_plant::{Fidelity, PAPER_LOAD_OHM};
@@ -26,9 +25,18 @@ pub fn example2() -> SimConfig {
     cfg
 }
 
-/// The controller of `cfg`.
-pub fn controller(cfg: &SimConfig) -> Controller {
-    Controller::new(&cfg.controller).expect("example controller is valid")
+/// The daemon's tick of `cfg` (controller and supervisor), as `vsc sim`
+/// runs it.
+pub fn controller(cfg: &SimConfig) -> vsc_tick::tick::Tick {
+    cfg.tick().expect("example controller is valid")
+}
+
+/// A controller of `cfg` that latches nothing (see
+/// [`vsc_emu::testing::Unlatched`]): the peer of the stage-recovery tests.
+pub fn unlatched(cfg: &SimConfig) -> vsc_emu::testing::Unlatched {
+    vsc_emu::testing::Unlatched(
+        vsc_control::Controller::new(&cfg.controller).expect("example controller is valid"),
+    )
 }
 
 /// Emulator settings for `cfg` (initial v_o from the scenario).
