@@ -14,14 +14,13 @@
 //! lockstep over any bus must produce exactly these `Samples` frames.
 //!
 //! [`run_outer_peer`] is the split topology's counterpart: it answers each
-//! `StageReport` with the `Reference` a [`vsc_control::OuterLoop`]
-//! computes from the report's v_o and V1 (enabling once the stage's PLL
-//! reports lock), echoing the report's alive counter.
+//! `StageReport` with the `Reference` the daemon's split tick computes
+//! from the report, echoing the report's alive counter.
 //!
 //! These allocate (logs); they are test tools, not RT code.
 
 use vsc_bus::{Bus, BusError, Frame, monotonic_ns};
-use vsc_control::{CurrentRefs, Duty as PlantDuty, OuterLoop};
+use vsc_control::{CurrentRefs, Duty as PlantDuty};
 use vsc_plant::{Event, Load, Plant, PlantError, PlantParams, Schedule};
 use vsc_proto::{
     CanBase, Counter, E2eConfig, E2eCounters, E2eReceiver, E2eStatus, EmuCommand, Message, MsgKind,
@@ -318,18 +317,20 @@ pub struct OuterLog {
     pub refs_sent: u64,
     /// Frames other than `StageReport` (e.g. `StageStatus`).
     pub other_frames: u64,
-    /// Index of the first report with `pll_locked`, once enabled.
+    /// Index of the first report answered with PWM enabled.
     pub enabled_at: Option<u64>,
     /// `true` = `max_reports` reached, `false` = idle.
     pub completed: bool,
 }
 
-/// Answers `StageReport`s on `bus` with `outer`'s references (see the
-/// module documentation). Enable is latched once a report says the PLL is
-/// locked; before that the loop is held reset and the references are 0.
+/// Answers `StageReport`s on `bus` with the references of `tick`, the
+/// daemon's tick in the split topology (`vsc_config::SimConfig::tick` with
+/// `topology = Split`: its DC-bus loop behind its supervisor, which
+/// enables once the stage's PLL locks with the grid in its window and the
+/// bus precharged, then ramps Vo_ref).
 pub fn run_outer_peer<B: Bus>(
     bus: &mut B,
-    outer: &mut OuterLoop,
+    tick: &mut Tick,
     cfg: &OuterPeerConfig,
 ) -> Result<OuterLog, BusError> {
     let cap = usize::try_from(cfg.max_reports.min(1 << 20)).unwrap_or(0);
@@ -342,7 +343,6 @@ pub fn run_outer_peer<B: Bus>(
     let e2e_cfg = E2eConfig::new(Counter::MAX, u64::MAX).map_err(|_| BusError::Io(0))?;
     let mut e2e = E2eReceiver::new(MsgKind::StageReport, e2e_cfg, 0);
     let mut counter = Counter::ZERO;
-    let mut enabled = false;
     while (log.reports.len() as u64) < cfg.max_reports {
         let Some(rx) = bus.recv_until(monotonic_ns() + cfg.idle_timeout_ns)? else {
             return Ok(log);
@@ -361,25 +361,24 @@ pub fn run_outer_peer<B: Bus>(
         if !status.is_usable() {
             continue;
         }
-        if !enabled && r.pll_locked {
-            enabled = true;
+        let Answer::Reference {
+            ip_ref,
+            iq_ref,
+            enable,
+        } = tick.step(&Input::Report(r), 0).answer
+        else {
+            unreachable!("the outer peer runs the split topology")
+        };
+        if enable && log.enabled_at.is_none() {
             log.enabled_at = Some(k);
         }
-        outer.apply_pending();
-        let refs = if enabled {
-            outer.set_grid_freq(r.grid_freq_hz);
-            outer.step(r.v_o, r.v1)
-        } else {
-            outer.hold_reset();
-            CurrentRefs::default()
-        };
-        log.refs.push(refs);
+        log.refs.push(CurrentRefs { ip_ref, iq_ref });
         if k < cfg.answer_below {
             let msg = Reference {
                 report_counter: Counter::new(rx.frame.counter()).unwrap_or(Counter::ZERO),
-                ip_ref: refs.ip_ref,
-                iq_ref: refs.iq_ref,
-                enable: enabled,
+                ip_ref,
+                iq_ref,
+                enable,
             };
             bus.send(&encode(&msg, counter, cfg.base).frame)?;
             counter = counter.next();

@@ -13,7 +13,6 @@ use std::thread;
 
 use common::*;
 use vsc_bus::LoopbackBus;
-use vsc_control::OuterLoop;
 use vsc_emu::alloc_count::{CountingAlloc, allocations_on_this_thread};
 use vsc_emu::testing::{
     OuterPeerConfig, PeerConfig, PeerEvent, run_controller_peer, run_outer_peer,
@@ -104,7 +103,7 @@ fn realtime_run_does_not_allocate() {
 fn split_lockstep_run_does_not_allocate() {
     let cfg = example2();
     let (mut emu_bus, mut peer_bus) = LoopbackBus::pair(256);
-    let mut outer = OuterLoop::new(&cfg.controller.outer()).expect("valid");
+    let mut outer = split_tick(&cfg);
     let mut pc = OuterPeerConfig::new(BASE, 10_000);
     pc.idle_timeout_ns = 300_000_000;
     let peer = thread::spawn(move || {

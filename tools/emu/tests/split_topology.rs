@@ -23,7 +23,6 @@ use std::thread;
 use common::*;
 use vsc_bus::{Bus, BusError, LoopbackBus};
 use vsc_config::SimConfig;
-use vsc_control::OuterLoop;
 use vsc_emu::testing::{
     OuterLog, OuterPeerConfig, PeerConfig, PeerEvent, run_controller_peer, run_outer_peer,
 };
@@ -115,7 +114,7 @@ fn run_split(
 ) -> (Trace, OuterLog, Emulator) {
     let divider = u64::from(p.report_divider);
     let (mut emu_bus, mut peer_bus) = LoopbackBus::pair(64);
-    let mut outer = OuterLoop::new(&cfg.controller.outer()).expect("valid outer loop");
+    let mut outer = split_tick(cfg);
     let mut pc = OuterPeerConfig::new(BASE, n.div_ceil(divider));
     pc.answer_below = answer_below;
     let peer = thread::spawn(move || run_outer_peer(&mut peer_bus, &mut outer, &pc));
@@ -318,15 +317,24 @@ fn dropped_reports_count_plant_time_on_the_watchdog() {
     });
     // Two lost reports: 15 ticks without a Reference, below the 20.
     assert!(t.next_pwm[2000..6015].iter().all(|&on| on));
-    // Four: the 20th tick (6015) is off, and the trip stays latched
-    // although enabling References come again (only enable = false clears).
+    // Four: the 20th tick (6015) is off. The next report carries the
+    // stage's ref_timeout; the daemon's tick latches stage_fault on it and
+    // answers enable = false from then on, which (after the stage's quiet
+    // ticks) clears the stage's latch: PWM stays off, held by the daemon.
     assert!(t.next_pwm[6015..].iter().all(|&on| !on));
     let st = t.stats;
     assert_eq!(st.samples_dropped, 6);
     assert_eq!(st.unanswered_periods, 6);
     assert_eq!(st.stage.watchdog_expiries, 1);
     assert_eq!(st.reports_sent, 6100 / 5 - 6);
-    assert!(emu.stage().expect("split").ref_timeout());
+    let first = log
+        .reports
+        .iter()
+        .position(|r| r.ref_timeout)
+        .expect("a report says the watchdog fired");
+    assert!(log.reports[first..].iter().all(|r| !r.pwm_active));
+    assert!(log.refs[first..].iter().all(|r| r.ip_ref == 0.0));
+    assert_eq!(emu.stage().expect("split").counters().trips_cleared, 1);
     // The peer sees the gaps as lost frames.
     let lost: Vec<E2eStatus> = log
         .e2e_status
@@ -341,11 +349,7 @@ fn dropped_reports_count_plant_time_on_the_watchdog() {
             E2eStatus::OkSomeLost { lost: 4 }
         ]
     );
-    assert!(
-        log.reports
-            .last()
-            .is_some_and(|r| r.ref_timeout && !r.pwm_active)
-    );
+    assert!(log.reports.last().is_some_and(|r| !r.pwm_active));
 }
 
 #[test]
@@ -418,8 +422,12 @@ fn corrupted_reports_go_unanswered_and_frozen_ones_are_not_waited_for() {
     assert_eq!(st.stage.watchdog_expiries, 1);
     assert!(t.next_pwm[2000..=5000].iter().all(|&on| on));
     assert!(t.next_pwm[5001..].iter().all(|&on| !on));
+    // The daemon's tick latched the stage's fault and its enable = false
+    // answers cleared the stage's latch once (see the test above).
     let stage = emu.stage().expect("split");
-    assert!(stage.ref_timeout() && !stage.overcurrent());
+    assert!(!stage.overcurrent());
+    assert_eq!(stage.counters().trips_cleared, 1);
+    assert!(log.reports.iter().any(|r| r.ref_timeout));
     // 6100 / 5 reports, two of them undecodable by the peer, one repeated.
     assert_eq!(log.reports.len(), 6100 / 5 - 2);
     assert_eq!(stage.counters().refs_ok, 6100 / 5 - 3);
@@ -432,7 +440,7 @@ fn realtime_split_run_takes_references_as_they_arrive() {
     let cfg = with_divider(5);
     let n = idx(&cfg, 0.4) as u64;
     let (mut emu_bus, mut peer_bus) = LoopbackBus::pair(256);
-    let mut outer = OuterLoop::new(&cfg.controller.outer()).expect("valid outer loop");
+    let mut outer = split_tick(&cfg);
     // One report more than come: the peer returns idle, after the run,
     // with the emulator's end still open.
     let mut pc = OuterPeerConfig::new(BASE, n / 5 + 1);

@@ -31,6 +31,14 @@ pub fn controller(cfg: &SimConfig) -> vsc_tick::tick::Tick {
     cfg.tick().expect("example controller is valid")
 }
 
+/// The daemon's tick of `cfg` in the split topology (the DC-bus loop on
+/// the stage's reports, behind the supervisor).
+pub fn split_tick(cfg: &SimConfig) -> vsc_tick::tick::Tick {
+    let mut c = cfg.clone();
+    c.topology = vsc_config::Topology::Split;
+    c.tick().expect("example controller is valid")
+}
+
 /// A controller of `cfg` that latches nothing (see
 /// [`vsc_emu::testing::Unlatched`]): the peer of the stage-recovery tests.
 pub fn unlatched(cfg: &SimConfig) -> vsc_emu::testing::Unlatched {
