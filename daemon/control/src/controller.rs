@@ -165,6 +165,8 @@ pub struct Controller {
     tick: u64,
     /// `tick % voltage_divider`, kept by counting (no division per tick).
     tick_phase: u32,
+    /// The last tick ran the DC-bus loop.
+    last_voltage_tick: bool,
     enabled: bool,
 }
 
@@ -231,6 +233,7 @@ impl Controller {
             outer,
             tick: 0,
             tick_phase: 0,
+            last_voltage_tick: false,
             enabled: false,
         })
     }
@@ -240,6 +243,7 @@ impl Controller {
     pub fn step(&mut self, s: &Samples) -> Duty {
         self.tick = self.tick.wrapping_add(1);
         let voltage_tick = self.tick_phase == 0;
+        self.last_voltage_tick = voltage_tick;
         self.tick_phase += 1;
         if self.tick_phase >= self.params.voltage_divider {
             self.tick_phase = 0;
@@ -312,6 +316,12 @@ impl Controller {
             };
         }
         Internals::of(self.tick - 1, &self.inner, self.outer.refs(), &self.outer)
+    }
+
+    /// The tick that ran last was a voltage-loop tick (the DC-bus loop's
+    /// rate group; false before the first).
+    pub fn last_was_voltage_tick(&self) -> bool {
+        self.last_voltage_tick
     }
 
     /// `internals().tick` without building the snapshot: the number of the

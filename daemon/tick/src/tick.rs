@@ -109,6 +109,8 @@ pub struct Tick {
     monitor: DeadlineMonitor,
     consecutive_overruns: u64,
     divider: u64,
+    /// `ticks % divider`.
+    phase: u64,
     ticks: u64,
     updates_applied: u64,
 }
@@ -146,6 +148,7 @@ impl Tick {
             monitor: DeadlineMonitor::new(period_ns),
             consecutive_overruns: 0,
             divider: u64::from(voltage_divider.max(1)),
+            phase: 0,
             ticks: 0,
             updates_applied: 0,
         }
@@ -168,14 +171,14 @@ impl Tick {
 
     /// The next tick starts a voltage-loop period: commands act there.
     pub fn at_voltage_boundary(&self) -> bool {
-        self.ticks.is_multiple_of(self.divider)
+        self.phase == 0
     }
 
     /// The tick that just ran was in the slow (DC-bus loop) group: every
     /// `voltage_divider`-th controller tick (every tick in split).
     pub fn was_slow(&self) -> bool {
         match &self.law {
-            Law::Full(c) => c.last_tick().is_multiple_of(self.divider),
+            Law::Full(c) => c.last_was_voltage_tick(),
             Law::Split(..) => true,
         }
     }
@@ -325,6 +328,11 @@ impl Tick {
         rec.state = self.sup.state().raw();
         rec.pwm = pwm;
         self.ticks += 1;
+        // `ticks % divider`, counted (no division per tick).
+        self.phase += 1;
+        if self.phase >= self.divider {
+            self.phase = 0;
+        }
         rec.slow = self.was_slow();
         Step {
             answer,

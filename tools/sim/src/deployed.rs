@@ -42,8 +42,6 @@ pub struct PeriodOut {
     /// The samples the control saw (full topology with wire sensing: as
     /// decoded from the frame; else the plant's).
     pub seen: Samples,
-    /// Line-current reference of the current loop \[A\].
-    pub is_ref: f64,
     /// i_p,ref and i_q,ref in force \[A\].
     pub refs: [f64; 2],
     /// The tick's record when the daemon's tick ran this period (every
@@ -129,6 +127,15 @@ impl Deployed {
         true
     }
 
+    /// The current loop's line-current reference after the last period
+    /// \[A\] (the controller's, or in split the stage's).
+    pub fn is_ref(&self) -> f64 {
+        match &self.side {
+            Side::Full { .. } => self.tick.controller().internals().is_ref,
+            Side::Split { stage, .. } => stage.inner().is_ref(),
+        }
+    }
+
     /// The DC-bus reference in use \[V\].
     pub fn vo_ref(&self) -> f64 {
         self.tick.vo_ref()
@@ -146,11 +153,14 @@ impl Deployed {
 
     /// One period on the plant's samples `s`, with `pwm_active` the PWM
     /// state of the duty the bridge applies over it.
+    #[inline]
     pub fn period(&mut self, s: &Samples, pwm_active: bool) -> PeriodOut {
         let (sensing, base) = (self.sensing, self.base);
         let command = |tick: &mut Tick, pending: &mut Option<ParamUpdate>| {
+            // The pending set first: the boundary test is a division.
             let mut t = None;
-            if tick.at_voltage_boundary()
+            if pending.is_some()
+                && tick.at_voltage_boundary()
                 && let Some(u) = pending.take()
             {
                 t = tick.command(Command::Apply(u));
@@ -185,12 +195,10 @@ impl Deployed {
                     }
                 };
                 *duty = duty.next();
-                let st = self.tick.controller().internals();
                 PeriodOut {
                     duty: d,
                     seen: Samples::from(&seen),
-                    is_ref: st.is_ref,
-                    refs: [st.ip_ref, st.iq_ref],
+                    refs: [step.record.ip_ref, step.record.iq_ref],
                     record: Some(step.record),
                     transition: step.transition.or(t0),
                 }
@@ -229,7 +237,6 @@ impl Deployed {
                 PeriodOut {
                     duty: out.duty,
                     seen: *s,
-                    is_ref: stage.inner().is_ref(),
                     refs: [refs.ip_ref, refs.iq_ref],
                     record,
                     transition,

@@ -334,7 +334,7 @@ pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Wavefo
             w.i_s.push(s.i_s);
             w.ip_ref.push(out.refs[0]);
             w.iq_ref.push(out.refs[1]);
-            w.is_ref.push(out.is_ref);
+            w.is_ref.push(ctl.is_ref());
             w.m.push(d.m);
             if let Some(mut r) = out.record {
                 r.seq = w.ticks.len() as u64;
