@@ -226,6 +226,19 @@ pub enum Sensing {
     Wire,
 }
 
+impl Sensing {
+    /// Every kind, in the order the error message names them.
+    pub const ALL: [Sensing; 2] = [Sensing::Ideal, Sensing::Wire];
+
+    /// The `scenario.sensing` value ("ideal", "wire").
+    pub const fn label(self) -> &'static str {
+        match self {
+            Sensing::Ideal => "ideal",
+            Sensing::Wire => "wire",
+        }
+    }
+}
+
 /// A whole validated configuration.
 #[derive(Clone, Debug)]
 pub struct SimConfig {
@@ -284,7 +297,7 @@ impl SimConfig {
         let rig = self.rig();
         Ok(Tick::new(
             vsc_control::Controller::new(&self.controller)?,
-            self.limits(),
+            rig.limits(self.protect, self.supervisor, 0),
             self.topology,
             rig.tick_voltage_divider(),
             rig.loop_period_ns(),
@@ -841,17 +854,16 @@ fn scenario(s: &RawScenario, v1_peak: f64, grid_freq: f64) -> Result<Scenario, C
             ));
         }
     };
-    let sensing = match s.sensing.as_str() {
-        "ideal" => Sensing::Ideal,
-        "wire" => Sensing::Wire,
-        other => {
-            return Err(out_of_range(
+    let sensing = Sensing::ALL
+        .into_iter()
+        .find(|k| k.label() == s.sensing)
+        .ok_or_else(|| {
+            out_of_range(
                 "scenario.sensing",
-                format!("\"{other}\""),
+                format!("\"{}\"", s.sensing),
                 "\"ideal\" or \"wire\"",
-            ));
-        }
-    };
+            )
+        })?;
     let duration = within("scenario.duration_s", s.duration_s, 1e-3, 3600.0)?;
     let vo_init = match s.vo_init_v {
         Some(v) => within("scenario.vo_init_v", v, 0.0, 1000.0)?,

@@ -18,11 +18,11 @@
 //!
 //! No plant here: [`crate::runner`] samples and steps it.
 
-use vsc_config::{Action, Sensing, SimConfig, Topology};
+use vsc_config::{Sensing, SimConfig, Topology};
 use vsc_control::{Duty, Samples};
 use vsc_proto::{
-    CanBase, Counter, DaemonState, Faults, Message, Reference, StageReport, TickRecord, decode,
-    encode,
+    CanBase, Counter, DaemonState, Encode, Faults, Message, Reference, StageReport, TickRecord,
+    decode, encode,
 };
 use vsc_stage::{Stage, StageParams};
 use vsc_tick::supervisor::{Command, ParamUpdate, Transition};
@@ -113,18 +113,18 @@ impl Deployed {
         })
     }
 
-    /// A scenario's setpoint event: a parameter set with the other value
+    /// A scenario's `vo_ref_v` event: a parameter set with Q_ref
     /// unchanged, acting at the next voltage-loop boundary (through the
-    /// supervisor: Vo_ref slews at `supervisor.ramp_v_per_s`). Other
-    /// actions are the plant's; false for them.
-    pub fn set(&mut self, a: Action) -> bool {
-        match a {
-            Action::VoRefV(v) => self.set.vo_ref_v = v,
-            Action::QRefVar(q) => self.set.q_ref_var = q,
-            _ => return false,
-        }
+    /// supervisor: Vo_ref slews at `supervisor.ramp_v_per_s`).
+    pub fn set_vo_ref_v(&mut self, v: f64) {
+        self.set.vo_ref_v = v;
         self.pending = Some(self.set);
-        true
+    }
+
+    /// A scenario's `q_ref_var` event, as [`Self::set_vo_ref_v`].
+    pub fn set_q_ref_var(&mut self, q: f64) {
+        self.set.q_ref_var = q;
+        self.pending = Some(self.set);
     }
 
     /// The current loop's line-current reference after the last period
@@ -156,25 +156,23 @@ impl Deployed {
     #[inline]
     pub fn period(&mut self, s: &Samples, pwm_active: bool) -> PeriodOut {
         let (sensing, base) = (self.sensing, self.base);
+        // A pending set acts at the voltage-loop boundary, as the RT loop's
+        // commands do.
         let command = |tick: &mut Tick, pending: &mut Option<ParamUpdate>| {
-            // The pending set first: the boundary test is a division.
-            let mut t = None;
-            if pending.is_some()
-                && tick.at_voltage_boundary()
-                && let Some(u) = pending.take()
-            {
-                t = tick.command(Command::Apply(u));
+            if tick.at_voltage_boundary() {
+                pending.take().and_then(|u| tick.command(Command::Apply(u)))
+            } else {
+                None
             }
-            t
         };
         match &mut self.side {
             Side::Full { samples, duty } => {
                 let msg = s.to_wire(pwm_active, false);
                 let seen = match sensing {
                     Sensing::Ideal => msg,
-                    Sensing::Wire => match decode(&encode(&msg, *samples, base).frame, base) {
-                        Ok(Message::Samples(m)) => m,
-                        _ => unreachable!("every Samples value in range round-trips"),
+                    Sensing::Wire => match over_the_wire(&msg, *samples, base) {
+                        Message::Samples(m) => m,
+                        _ => unreachable!("a Samples frame decodes as Samples"),
                     },
                 };
                 let answering = *samples;
@@ -186,13 +184,10 @@ impl Deployed {
                 };
                 let d = match sensing {
                     Sensing::Ideal => d,
-                    Sensing::Wire => {
-                        let f = encode(&d.to_wire(answering), *duty, base).frame;
-                        match decode(&f, base) {
-                            Ok(Message::Duty(w)) => Duty::from(&w),
-                            _ => unreachable!("every Duty value in range round-trips"),
-                        }
-                    }
+                    Sensing::Wire => match over_the_wire(&d.to_wire(answering), *duty, base) {
+                        Message::Duty(w) => Duty::from(&w),
+                        _ => unreachable!("a Duty frame decodes as Duty"),
+                    },
                 };
                 *duty = duty.next();
                 PeriodOut {
@@ -244,4 +239,10 @@ impl Deployed {
             }
         }
     }
+}
+
+/// `msg` as the other end of the bus decodes it (the codec's quantisation).
+fn over_the_wire(msg: &impl Encode, counter: Counter, base: CanBase) -> Message {
+    decode(&encode(msg, counter, base).frame, base)
+        .unwrap_or_else(|e| unreachable!("the codec's own frame decodes: {e:?}"))
 }

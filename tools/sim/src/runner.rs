@@ -25,7 +25,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 use thiserror::Error;
-use vsc_config::{Action, ModelKind, Sensing, SimConfig};
+use vsc_config::{Action, ModelKind, SimConfig};
 use vsc_control::Duty;
 use vsc_plant::{Event as PlantEvent, Load, Plant, PlantError, Schedule};
 use vsc_proto::DaemonState;
@@ -289,9 +289,8 @@ pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Wavefo
                 Action::LoadOpen => plant.apply(PlantEvent::SetLoad(Load::Open))?,
                 Action::GridScale(s) => plant.apply(PlantEvent::GridScale(s))?,
                 Action::GridFreqHz(f) => plant.apply(PlantEvent::GridFreq(f))?,
-                a @ (Action::QRefVar(_) | Action::VoRefV(_)) => {
-                    ctl.set(a);
-                }
+                Action::QRefVar(q) => ctl.set_q_ref_var(q),
+                Action::VoRefV(v) => ctl.set_vo_ref_v(v),
             }
             let vo_ref = ctl.vo_ref();
             if ev.action.is_load_change() {
@@ -393,10 +392,7 @@ pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Wavefo
         },
         scheme: cfg.design.scheme.name(),
         topology: cfg.topology.label(),
-        sensing: match sc.sensing {
-            Sensing::Ideal => "ideal",
-            Sensing::Wire => "wire",
-        },
+        sensing: sc.sensing.label(),
         running_at_s: running_at,
         trip_at_s: trip_at,
         state_at_end: ctl.state().label(),

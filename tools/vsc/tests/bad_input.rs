@@ -321,3 +321,15 @@ fn a_low_overvoltage_trip_is_accepted_with_a_warning() {
         "{err}"
     );
 }
+
+#[test]
+fn unknown_sensing() {
+    let t = example("example2.toml").replace(
+        "model = \"switched\"",
+        "model = \"switched\"\nsensing = \"adc\"",
+    );
+    assert_error(
+        &t,
+        &["scenario.sensing", "\"adc\"", "\"ideal\" or \"wire\""],
+    );
+}
