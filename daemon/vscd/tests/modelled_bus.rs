@@ -15,10 +15,14 @@
 //!   same modelled bus carries it.
 //!
 //! Only orderings and lower bounds on time are asserted (the machine is
-//! noisy), plus counts the model fixes.
+//! noisy), plus counts the model fixes. The runs take turns ([`one_at_a_time`]):
+//! a real-time run sharing this 2-core machine with a sibling lockstep run
+//! stalls and trips (overcurrent in the ramp, seen twice in a full
+//! `cargo test`), which says nothing about the bus model.
 
 use std::path::PathBuf;
 use std::process::Command;
+use std::sync::{Mutex, MutexGuard};
 use std::time::Instant;
 
 use vsc_proto::{Bitrate, DaemonState};
@@ -58,8 +62,15 @@ fn reached_running(r: &EmulateReport) -> bool {
         .any(|ev| ev.transition.to == DaemonState::Running)
 }
 
+/// Serialises this file's runs (see the module documentation).
+fn one_at_a_time() -> MutexGuard<'static, ()> {
+    static RUNS: Mutex<()> = Mutex::new(());
+    RUNS.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 #[test]
 fn realtime_20_khz_on_a_modelled_1_mbit_bus_fails_where_the_virtual_bus_runs() {
+    let _turn = one_at_a_time();
     let (bad, wall_ns) = run(CLASSIC_1M, false, 0.4);
     // The control run is real time on a shared 2-core machine: a stall can
     // trip it (overcurrent, the stage holding its duty) before it reaches
@@ -118,6 +129,7 @@ fn realtime_20_khz_on_a_modelled_1_mbit_bus_fails_where_the_virtual_bus_runs() {
 
 #[test]
 fn realtime_2_khz_within_the_budget_runs_on_the_modelled_1_mbit_bus() {
+    let _turn = one_at_a_time();
     // config/vcan_realtime.toml: design example 2's loops at 2 kHz, 56.7 %
     // of classic 1 Mbit/s; here on the modelled bus instead of vcan.
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config/vcan_realtime.toml");
@@ -165,6 +177,7 @@ fn realtime_2_khz_within_the_budget_runs_on_the_modelled_1_mbit_bus() {
 
 #[test]
 fn lockstep_on_a_modelled_1_mbit_bus_only_slows_the_run() {
+    let _turn = one_at_a_time();
     let (slow, slow_wall_ns) = run(CLASSIC_1M, true, 0.1);
     let (fast, fast_wall_ns) = run(Bitrate::Virtual, true, 0.1);
     let (a, b) = (&slow.run.records, &fast.run.records);
@@ -195,6 +208,7 @@ fn lockstep_on_a_modelled_1_mbit_bus_only_slows_the_run() {
 
 #[test]
 fn the_cli_forces_the_budget_only_when_asked() {
+    let _turn = one_at_a_time();
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
     let cfg = dir.join("vscd-modelled-bus.toml");
     let example2 = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config/example2.toml");
