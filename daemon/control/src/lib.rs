@@ -29,13 +29,17 @@
 //! - [`feasibility`]: a design checked as a whole where it runs (sampled,
 //!   delayed, clamped, between the protections);
 //! - [`report`]: every figure of the design in force, computed once
-//!   (gains, %I3, Table 2 row, ITAE, margins, the scheme's label).
+//!   (gains, %I3, Table 2 row, ITAE, margins, the scheme's label);
+//! - [`spectrum`]: the one harmonic analyser of sampled waveforms (%I_h,
+//!   THD over whole cycles), for the simulation, the daemon's summary, the
+//!   live telemetry and `vsc log`.
 //!
 //! # `no_std`
 //!
 //! Without the default `std` feature the crate is `#![no_std]` (no
-//! allocation either) for a stage's firmware: everything but [`design`] and
-//! [`analysis`] (offline, host-only) builds, with the maths from `libm`
+//! allocation either) for a stage's firmware: everything but [`design`],
+//! [`analysis`], [`feasibility`], [`report`] and [`spectrum`] (offline,
+//! host-only) builds, with the maths from `libm`
 //! ([`math`]). With `std` the same code uses `f64`'s own methods, so host
 //! results are unchanged.
 #![cfg_attr(not(feature = "std"), no_std)]
@@ -63,6 +67,8 @@ pub mod pll;
 pub mod pr;
 #[cfg(feature = "std")]
 pub mod report;
+#[cfg(feature = "std")]
+pub mod spectrum;
 #[cfg(any(test, feature = "testing"))]
 pub mod testing;
 pub mod wire;

@@ -1,31 +1,24 @@
 //! Harmonic content of the line current from sample batches: what `vsc mon`
 //! (and any other subscriber) shows as %I3 %I5 %I7 %I9 and THD.
 //!
-//! [`line_current_harmonics`] takes the newest whole grid cycles of a run of
-//! [`TickRecord`]s and evaluates the Fourier coefficients at the harmonic
-//! frequencies directly (a DFT at `h * f_grid`, not an FFT over bins), so the
-//! grid frequency need not divide the sampling rate: 50.5 Hz at 20 kHz is
-//! 396.04 samples per cycle. The integral over the window is the trapezoidal
-//! rule on the samples plus a linearly interpolated fractional last step, so
-//! the window is exactly `cycles / f_grid` long; for a periodic signal the
-//! rule is then spectrally accurate (exact for a grid frequency that divides
-//! the sampling rate, ~1e-5 % of the fundamental otherwise).
+//! [`line_current_spectrum`] takes the newest whole grid cycles of a run of
+//! [`TickRecord`]s and hands their `i_s` to the one harmonic analyser,
+//! [`vsc_control::spectrum`] (a DFT at `h * f_grid`, so the grid frequency
+//! need not divide the sampling rate: 50.5 Hz at 20 kHz is 396.04 samples
+//! per cycle).
 //!
 //! [`Window`] keeps the newest contiguous records of one rig (a gap in the
 //! sequence numbers starts it afresh, since a DFT across a gap is wrong) and
 //! estimates the grid frequency (from the PLL's `omega`) and the sampling
-//! period (from `t_ns`) for it.
+//! period (from `t_ns`) for it: [`Rates`], the one estimator of both.
 //!
 //! Pure: nothing here does I/O.
 
-use serde::{Deserialize, Serialize};
+use vsc_control::spectrum::{Spectrum, spectrum};
 use vsc_payload::TickRecord;
 
-/// Highest harmonic order in [`Harmonics::thd_percent`].
-pub const MAX_ORDER: usize = 39;
-
 /// Below this fundamental peak \[A\] there is no meaningful line current:
-/// [`line_current_harmonics`] returns None.
+/// [`line_current_spectrum`] returns None.
 pub const MIN_FUNDAMENTAL_A: f64 = 0.05;
 
 /// Grid frequency assumed when the records carry no plausible PLL frequency
@@ -44,85 +37,14 @@ pub const F_GRID_RANGE_HZ: (f64, f64) = (40.0, 70.0);
 /// nominal one is used.
 pub const DT_RANGE_S: (f64, f64) = (5e-6, 1e-3);
 
-/// The orders reported one by one in [`Harmonics::percent`].
-pub const ORDERS: [usize; 4] = [3, 5, 7, 9];
-
-/// Harmonic content of the line current over a whole number of grid cycles.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Harmonics {
-    /// Grid cycles in the window.
-    pub cycles: usize,
-    /// Peak amplitude of the fundamental \[A\].
-    pub fundamental_a: f64,
-    /// %I3, %I5, %I7, %I9: peak of each order in percent of the fundamental
-    /// (orders [`ORDERS`]).
-    pub percent: [f64; 4],
-    /// Total harmonic distortion over orders 2..=[`MAX_ORDER`] \[%\].
-    pub thd_percent: f64,
-}
-
-impl Harmonics {
-    /// %I3.
-    pub fn i3_percent(&self) -> f64 {
-        self.percent[0]
-    }
-}
-
-/// Harmonics of the line current `i_s` over the largest whole number of grid
-/// cycles at the end of `records` (the newest ones), for a grid at
+/// The [`Spectrum`] of the line current `i_s` over the largest whole number
+/// of grid cycles at the end of `records` (the newest ones), for a grid at
 /// `f_grid_hz` sampled every `dt_s`; the records must be uniformly spaced
 /// (contiguous sequence numbers, see [`Window`]).
 ///
 /// None with less than one grid cycle of records, non-positive or
 /// non-finite `f_grid_hz` / `dt_s`, or a fundamental below
 /// [`MIN_FUNDAMENTAL_A`].
-pub fn line_current_harmonics(
-    records: &[TickRecord],
-    f_grid_hz: f64,
-    dt_s: f64,
-) -> Option<Harmonics> {
-    line_current_spectrum(records, f_grid_hz, dt_s).map(|s| s.harmonics())
-}
-
-/// Every harmonic order of the line current over a whole number of grid
-/// cycles: what a compliance verdict needs (`vsc_sim::compliance`), from
-/// which [`Harmonics`] is taken.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Spectrum {
-    /// Grid cycles in the window.
-    pub cycles: usize,
-    /// Peak amplitude of the fundamental \[A\].
-    pub fundamental_a: f64,
-    /// Peak of each order in percent of the fundamental, index = order
-    /// (`0..=MAX_ORDER`; `[0]` is 0 and `[1]` 100).
-    pub percent: Vec<f64>,
-}
-
-impl Spectrum {
-    /// The summary: %I3 .. %I9 and THD over orders 2..=[`MAX_ORDER`].
-    pub fn harmonics(&self) -> Harmonics {
-        let mut percent = [0.0; 4];
-        for (i, &o) in ORDERS.iter().enumerate() {
-            percent[i] = self.percent.get(o).copied().unwrap_or(0.0);
-        }
-        let thd = self
-            .percent
-            .iter()
-            .skip(2)
-            .map(|p| p * p)
-            .sum::<f64>()
-            .sqrt();
-        Harmonics {
-            cycles: self.cycles,
-            fundamental_a: self.fundamental_a,
-            percent,
-            thd_percent: thd,
-        }
-    }
-}
-
-/// The [`Spectrum`] of `i_s` over the same window as
-/// [`line_current_harmonics`] (and None in the same cases).
 pub fn line_current_spectrum(
     records: &[TickRecord],
     f_grid_hz: f64,
@@ -131,84 +53,9 @@ pub fn line_current_spectrum(
     if !(f_grid_hz.is_finite() && dt_s.is_finite() && f_grid_hz > 0.0 && dt_s > 0.0) {
         return None;
     }
-    let n = records.len();
-    if n < 2 {
-        return None;
-    }
-    // Samples per grid cycle and the whole cycles the records span
-    // (n samples span n - 1 steps).
     let per_cycle = 1.0 / (f_grid_hz * dt_s);
-    let span = (n - 1) as f64;
-    // A hair of tolerance so that exactly k cycles of samples count as k.
-    let cycles = ((span + 1e-9) / per_cycle).floor();
-    if cycles < 1.0 {
-        return None;
-    }
-    let len = cycles * per_cycle; // window length in steps (real)
-    // Full trapezoid steps and a fractional last step (0..1); a fraction
-    // within 1e-6 of a step is rounded away.
-    let (whole, frac) = {
-        let w = len.floor();
-        let f = len - w;
-        if f > 1.0 - 1e-6 {
-            (w as usize + 1, 0.0)
-        } else if f < 1e-6 {
-            (w as usize, 0.0)
-        } else {
-            (w as usize, f)
-        }
-    };
-    let needed = whole + 1 + usize::from(frac > 0.0);
-    if needed > n {
-        return None;
-    }
-    let x: Vec<f64> = records[n - needed..].iter().map(|r| r.i_s).collect();
-    let cycles = cycles as usize;
-
-    // c_h = (2 / len) * integral of x(u) e^{-j h w u} du over [0, len] steps.
-    let w1 = core::f64::consts::TAU / per_cycle; // rad per step, fundamental
-    let coeff = |h: usize| -> f64 {
-        let w = w1 * h as f64;
-        let (s, c) = w.sin_cos();
-        let step = (c, -s);
-        let mut z = (1.0, 0.0); // e^{-j w k}
-        let (mut re, mut im) = (0.0, 0.0);
-        let g = |k: usize, z: (f64, f64)| (x[k] * z.0, x[k] * z.1);
-        let mut g_prev = (0.0, 0.0);
-        let mut g_last = (0.0, 0.0);
-        for k in 0..=whole {
-            let gk = g(k, z);
-            let wgt = if k == 0 || k == whole { 0.5 } else { 1.0 };
-            re += wgt * gk.0;
-            im += wgt * gk.1;
-            g_prev = gk;
-            z = (z.0 * step.0 - z.1 * step.1, z.0 * step.1 + z.1 * step.0);
-            if k == whole && frac > 0.0 {
-                g_last = g(k + 1, z);
-            }
-        }
-        if frac > 0.0 {
-            // Linear interpolation of g over [whole, whole + frac].
-            re += frac * g_prev.0 + 0.5 * frac * frac * (g_last.0 - g_prev.0);
-            im += frac * g_prev.1 + 0.5 * frac * frac * (g_last.1 - g_prev.1);
-        }
-        2.0 / len * re.hypot(im)
-    };
-
-    let a1 = coeff(1);
-    if a1.is_nan() || a1 < MIN_FUNDAMENTAL_A {
-        return None;
-    }
-    let mut percent = vec![0.0; MAX_ORDER + 1];
-    percent[1] = 100.0;
-    for (h, p) in percent.iter_mut().enumerate().skip(2) {
-        *p = 100.0 * coeff(h) / a1;
-    }
-    Some(Spectrum {
-        cycles,
-        fundamental_a: a1,
-        percent,
-    })
+    let i_s: Vec<f64> = records.iter().map(|r| r.i_s).collect();
+    spectrum(&i_s, per_cycle).filter(|s| s.fundamental_peak >= MIN_FUNDAMENTAL_A)
 }
 
 /// Grid frequency of `records` from the PLL ([`Rates::grid_frequency_hz`]).
@@ -391,19 +238,10 @@ impl Window {
         sample_period_s(self.records())
     }
 
-    /// Every order of the held records' line current ([`Spectrum`]).
+    /// The line current's [`Spectrum`] over the held records' newest whole
+    /// cycles, with the estimated grid frequency and sampling period.
     pub fn spectrum(&self) -> Option<Spectrum> {
         line_current_spectrum(
-            self.records(),
-            self.grid_frequency_hz(),
-            self.sample_period_s(),
-        )
-    }
-
-    /// Line-current harmonics of the held records with the estimated grid
-    /// frequency and sampling period.
-    pub fn harmonics(&self) -> Option<Harmonics> {
-        line_current_harmonics(
             self.records(),
             self.grid_frequency_hz(),
             self.sample_period_s(),
@@ -460,31 +298,34 @@ mod tests {
         (2.0f64 * 2.0 + 0.5 * 0.5).sqrt()
     }
 
-    fn assert_content(h: &Harmonics, tol: f64) {
-        assert!((h.fundamental_a - 6.0).abs() < 6.0 * tol / 100.0, "{h:?}");
-        assert!((h.percent[0] - 2.0).abs() < tol, "{h:?}");
-        assert!((h.percent[1] - 0.5).abs() < tol, "{h:?}");
-        assert!(h.percent[2] < tol && h.percent[3] < tol, "{h:?}");
-        assert!((h.thd_percent - thd_expected()).abs() < tol, "{h:?}");
+    fn assert_content(h: &Spectrum, tol: f64) {
+        assert!(
+            (h.fundamental_peak - 6.0).abs() < 6.0 * tol / 100.0,
+            "{h:?}"
+        );
+        assert!((h.pct(3) - 2.0).abs() < tol, "{h:?}");
+        assert!((h.pct(5) - 0.5).abs() < tol, "{h:?}");
+        assert!(h.pct(7) < tol && h.pct(9) < tol, "{h:?}");
+        assert!((h.thd_percent() - thd_expected()).abs() < tol, "{h:?}");
     }
 
     #[test]
     fn known_content_at_50_hz_whole_cycles() {
-        // 10 cycles of 400 samples plus the closing sample.
+        // 10 cycles of 400 samples and one more (the newest 4000 are used).
         let r = signal(4001, 50.0, 0.3);
-        let h = line_current_harmonics(&r, 50.0, DT).unwrap();
+        let h = line_current_spectrum(&r, 50.0, DT).unwrap();
         assert_eq!(h.cycles, 10);
         assert_content(&h, 0.001);
         // Spectrally exact here: far below the tolerance.
-        assert!((h.percent[0] - 2.0).abs() < 1e-9, "{h:?}");
-        assert!((h.thd_percent - thd_expected()).abs() < 1e-9, "{h:?}");
+        assert!((h.pct(3) - 2.0).abs() < 1e-9, "{h:?}");
+        assert!((h.thd_percent() - thd_expected()).abs() < 1e-9, "{h:?}");
     }
 
     #[test]
     fn a_non_integer_number_of_cycles_is_truncated_to_whole_ones() {
         // 7.37 cycles: the newest 7 are used, the content is unchanged.
         let r = signal(2948, 50.0, 1.1);
-        let h = line_current_harmonics(&r, 50.0, DT).unwrap();
+        let h = line_current_spectrum(&r, 50.0, DT).unwrap();
         assert_eq!(h.cycles, 7);
         assert_content(&h, 0.001);
         // Without truncation (a DFT over all 2948 samples) the leakage
@@ -506,26 +347,26 @@ mod tests {
     fn a_50_5_hz_grid_is_still_exact() {
         // 396.04 samples per cycle, 12 cycles and a bit.
         let r = signal(4800, 50.5, 0.7);
-        let h = line_current_harmonics(&r, 50.5, DT).unwrap();
+        let h = line_current_spectrum(&r, 50.5, DT).unwrap();
         assert_eq!(h.cycles, 12);
         assert_content(&h, 0.001);
         // The fractional last step keeps the error at ~1e-7 %.
         assert_content(&h, 1e-5);
         // A 50 Hz assumption on the same data is visibly wrong: leakage.
-        let wrong = line_current_harmonics(&r, 50.0, DT).unwrap();
-        assert!((wrong.percent[0] - 2.0).abs() > 0.01, "{wrong:?}");
+        let wrong = line_current_spectrum(&r, 50.0, DT).unwrap();
+        assert!((wrong.pct(3) - 2.0).abs() > 0.01, "{wrong:?}");
     }
 
     #[test]
     fn exactly_one_cycle_is_enough_and_less_is_none() {
-        let r = signal(401, 50.0, 0.0);
-        let h = line_current_harmonics(&r, 50.0, DT).unwrap();
+        let r = signal(400, 50.0, 0.0);
+        let h = line_current_spectrum(&r, 50.0, DT).unwrap();
         assert_eq!(h.cycles, 1);
         assert_content(&h, 0.001);
-        assert_eq!(line_current_harmonics(&r[..400], 50.0, DT), None);
-        assert_eq!(line_current_harmonics(&[], 50.0, DT), None);
-        assert_eq!(line_current_harmonics(&r, 0.0, DT), None);
-        assert_eq!(line_current_harmonics(&r, 50.0, f64::NAN), None);
+        assert_eq!(line_current_spectrum(&r[..399], 50.0, DT), None);
+        assert_eq!(line_current_spectrum(&[], 50.0, DT), None);
+        assert_eq!(line_current_spectrum(&r, 0.0, DT), None);
+        assert_eq!(line_current_spectrum(&r, 50.0, f64::NAN), None);
     }
 
     #[test]
@@ -534,7 +375,7 @@ mod tests {
         for x in &mut r {
             x.i_s = 0.0;
         }
-        assert_eq!(line_current_harmonics(&r, 50.0, DT), None);
+        assert_eq!(line_current_spectrum(&r, 50.0, DT), None);
         // 0.04 A peak: below the 0.05 A threshold; 0.06 A: measured.
         let scaled = |a: f64| -> Vec<TickRecord> {
             signal(4001, 50.0, 0.0)
@@ -545,10 +386,10 @@ mod tests {
                 })
                 .collect()
         };
-        assert_eq!(line_current_harmonics(&scaled(0.04), 50.0, DT), None);
-        let h = line_current_harmonics(&scaled(0.06), 50.0, DT).unwrap();
-        assert!((h.fundamental_a - 0.06).abs() < 1e-12);
-        assert!((h.percent[0] - 2.0).abs() < 1e-9);
+        assert_eq!(line_current_spectrum(&scaled(0.04), 50.0, DT), None);
+        let h = line_current_spectrum(&scaled(0.06), 50.0, DT).unwrap();
+        assert!((h.fundamental_peak - 0.06).abs() < 1e-12);
+        assert!((h.pct(3) - 2.0).abs() < 1e-9);
     }
 
     #[test]
@@ -567,13 +408,13 @@ mod tests {
             seq: x.seq + 250,
             ..*x
         }));
-        let h = line_current_harmonics(&r, 50.0, DT).unwrap();
+        let h = line_current_spectrum(&r, 50.0, DT).unwrap();
         assert_eq!(h.cycles, 10);
         assert_content(&h, 0.001);
-        assert!((h.percent[0] - 2.0).abs() < 1e-9, "{h:?}");
+        assert!((h.pct(3) - 2.0).abs() < 1e-9, "{h:?}");
         // The oldest 10 cycles (which include the other current) differ.
-        let h = line_current_harmonics(&r[..4001], 50.0, DT).unwrap();
-        assert!((h.percent[0] - 2.0).abs() > 0.1, "{h:?}");
+        let h = line_current_spectrum(&r[..4001], 50.0, DT).unwrap();
+        assert!((h.pct(3) - 2.0).abs() > 0.1, "{h:?}");
     }
 
     #[test]
@@ -610,7 +451,7 @@ mod tests {
         assert_eq!(w.records()[0].seq, 10_000 - 4001);
         assert_eq!(w.records().last().unwrap().seq, 9999);
         assert_eq!(w.resets(), 0);
-        let h = w.harmonics().unwrap();
+        let h = w.spectrum().unwrap();
         assert_eq!(h.cycles, 10);
         assert_content(&h, 0.001);
         assert!((w.vo_mean().unwrap() - 400.0).abs() < 1e-9);
@@ -627,7 +468,7 @@ mod tests {
         assert_eq!(w.resets(), 1);
         assert_eq!(w.len(), 300);
         assert_eq!(w.records()[0].seq, 10_100);
-        assert_eq!(w.harmonics(), None); // under one cycle
+        assert_eq!(w.spectrum(), None); // under one cycle
         w.clear();
         assert!(w.is_empty());
         assert_eq!(w.vo_mean(), None);

@@ -339,7 +339,7 @@ pub fn event_msg(e: &Event) -> EventMsg {
 /// sampling period: the records' receive times are the wire's, not the
 /// plant's, under a lockstep emulator). v_o and i_p,ref are means over the
 /// window (five grid cycles once it is full), %I3, the fundamental and
-/// every order up to the 39th over its whole cycles at the PLL's frequency
+/// every order up to the 40th over its whole cycles at the PLL's frequency
 /// (what `vsc mon`'s compliance verdict is made from).
 pub fn state_msg(w: &Window, dt_s: f64, line_current: bool) -> Option<StateMsg> {
     let recs = w.records();
@@ -360,9 +360,9 @@ pub fn state_msg(w: &Window, dt_s: f64, line_current: bool) -> Option<StateMsg> 
             .collect(),
         vo_mean_v: mean(|r| r.v_o),
         ip_ref_mean_a: mean(|r| r.ip_ref),
-        i3_percent: spectrum.as_ref().map(|s| s.harmonics().i3_percent()),
-        i1_peak_a: spectrum.as_ref().map(|s| s.fundamental_a),
-        harmonics_percent: spectrum.map(|s| s.percent).unwrap_or_default(),
+        i3_percent: spectrum.as_ref().map(|s| s.pct(3)),
+        i1_peak_a: spectrum.as_ref().map(|s| s.fundamental_peak),
+        harmonics_percent: spectrum.map(|s| s.percent.to_vec()).unwrap_or_default(),
         v1_v: last.v1,
         f_hz: last.omega / core::f64::consts::TAU,
         vo_ref_v: last.vo_ref,

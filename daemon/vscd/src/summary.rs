@@ -5,9 +5,10 @@
 //!
 //! Definitions are the simulation's: deviation and settling on the
 //! half-cycle moving average of v_o, band +-0.5 % of Vo_ref, each step
-//! measured until the next one; harmonics by FFT over a whole number of grid
-//! cycles ending at the disconnection (at most [`WINDOW_CYCLES`], at most
-//! the second half of the time the load was on), or the last
+//! measured until the next one; harmonics (`vsc_control::spectrum`) over a
+//! whole number of grid cycles ending at the disconnection (at most
+//! [`WINDOW_CYCLES`], at most the second half of the time the load was
+//! on), or the last
 //! [`WINDOW_CYCLES`] cycles of the run when there was no disconnection.
 //! Records are taken as uniformly spaced by the sampling period (a lost
 //! sample is interpolated between its neighbours).
@@ -37,7 +38,8 @@ use std::fmt;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 
-use vsc_sim::metrics::{self, Harmonics, MovingAverage, StepMetrics, StepTracker};
+use vsc_control::spectrum::{Spectrum, spectrum};
+use vsc_sim::metrics::{self, MovingAverage, StepMetrics, StepTracker};
 
 use crate::deadline::{DeadlineMonitor, Group, GroupStats, Stat};
 use crate::r#loop::{LoopOutcome, TickRecord};
@@ -148,7 +150,7 @@ pub struct ControlFigures {
     /// Steady-state window \[s\] (sample time).
     pub window_s: Option<[f64; 2]>,
     /// Line-current harmonics in the window.
-    pub harmonics: Option<Harmonics>,
+    pub harmonics: Option<Spectrum>,
     /// Mean v_o in the window \[V\].
     pub vo_mean_v: Option<f64>,
     /// Steps whose sample number became known only after their sample had
@@ -159,7 +161,7 @@ pub struct ControlFigures {
 }
 
 /// The steady-state window's figures.
-type WindowFigures = (Option<[f64; 2]>, Option<Harmonics>, Option<f64>);
+type WindowFigures = (Option<[f64; 2]>, Option<Spectrum>, Option<f64>);
 
 /// The summary's statistics computed one record at a time with bounded
 /// state (see the module documentation): the half-cycle moving average of
@@ -332,10 +334,13 @@ impl SummaryStream {
         let dt = self.plan.dt;
         (
             Some([(first + end - len) as f64 * dt, (first + end) as f64 * dt]),
-            self.plan.line_current.then(|| {
-                let i_s: Vec<f64> = self.ring_is.iter().skip(skip).copied().collect();
-                metrics::harmonics(&i_s, cycles)
-            }),
+            self.plan
+                .line_current
+                .then(|| {
+                    let i_s: Vec<f64> = self.ring_is.iter().skip(skip).copied().collect();
+                    spectrum(&i_s, self.per_cycle as f64)
+                })
+                .flatten(),
             Some(metrics::mean(&v_o)),
         )
     }
@@ -462,7 +467,7 @@ pub struct Summary {
     /// Steady-state window of the harmonics \[s\] (sample time).
     pub window_s: Option<[f64; 2]>,
     /// Line-current harmonics in the window.
-    pub harmonics: Option<Harmonics>,
+    pub harmonics: Option<Spectrum>,
     /// Mean v_o in the window \[V\].
     pub vo_mean_v: Option<f64>,
     /// Rate of the base group (sampling, current loop) \[Hz\].
@@ -623,7 +628,7 @@ pub fn summarize(c: &ControlFigures, out: &LoopOutcome, f: &RunFacts<'_>) -> Sum
         connect: c.connect,
         disconnect: c.disconnect,
         window_s: c.window_s,
-        harmonics: c.harmonics.clone(),
+        harmonics: c.harmonics,
         vo_mean_v: c.vo_mean_v,
         late_steps: c.late_steps,
         base: GroupFigures::of(m.group(Group::Base), &c.timing.base),
@@ -715,7 +720,7 @@ impl fmt::Display for Summary {
                 h.pct(3),
                 h.pct(5),
                 h.pct(7),
-                h.thd_percent,
+                h.thd_percent(),
                 h.fundamental_peak
             )?,
             (None, Some([a, b]), Some(vo)) => writeln!(
@@ -925,7 +930,7 @@ impl Summary {
                 jnum(h.pct(3)),
                 jnum(h.pct(5)),
                 jnum(h.pct(7)),
-                jnum(h.thd_percent),
+                jnum(h.thd_percent()),
                 jnum(h.fundamental_peak)
             ),
             None => "null".to_string(),
@@ -1177,7 +1182,8 @@ mod tests {
                 ]
             }),
             harmonics: (cycles > 0 && p.line_current)
-                .then(|| metrics::harmonics(&i_s[start..end], cycles)),
+                .then(|| spectrum(&i_s[start..end], pc as f64))
+                .flatten(),
             vo_mean_v: (cycles > 0).then(|| metrics::mean(&v_o[start..end])),
             late_steps: 0,
             timing: records.iter().fold(DeadlineStats::default(), |mut t, r| {

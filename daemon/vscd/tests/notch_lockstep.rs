@@ -23,7 +23,7 @@ use std::path::PathBuf;
 
 use common::{Lockstep, stage};
 use vsc_proto::DaemonState;
-use vsc_telemetry::harmonics::line_current_harmonics;
+use vsc_telemetry::harmonics::line_current_spectrum;
 use vscd::emulate::{self, EmulateOptions};
 use vscd::params::ParamsCore;
 use vscd::session::Signals;
@@ -184,9 +184,9 @@ fn a_remote_scheme_change_to_the_notch_at_960_w_is_bumpless() {
         .fold(0.0, f64::max);
     let i3 = |a: u64| {
         let w = from(a, a + 10 * CYCLE + 1);
-        line_current_harmonics(&w, 50.0, 50e-6)
+        line_current_spectrum(&w, 50.0, 50e-6)
             .expect("a whole cycle of current")
-            .i3_percent()
+            .pct(3)
     };
     let (i3_before, i3_after) = (i3(SWITCH_AT - 10 * CYCLE - 1), i3(32_000 - 10 * CYCLE - 1));
     eprintln!(

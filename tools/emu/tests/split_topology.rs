@@ -23,6 +23,7 @@ use std::thread;
 use common::*;
 use vsc_bus::{Bus, BusError, LoopbackBus};
 use vsc_config::SimConfig;
+use vsc_control::spectrum::spectrum;
 use vsc_emu::testing::{
     OuterLog, OuterPeerConfig, PeerConfig, PeerEvent, run_controller_peer, run_outer_peer,
 };
@@ -161,8 +162,7 @@ fn figures(cfg: &SimConfig, t: &Trace, events: &[PeerEvent]) -> Figures {
     let con = metrics::step_metrics(&avg, dt, c, d, vo_ref, 0.005);
     let dis = metrics::step_metrics(&avg, dt, d, t.v_o.len(), vo_ref, 0.005);
     let (a, b) = (idx(cfg, 1.2), idx(cfg, 1.6));
-    let cycles = ((1.6 - 1.2) * cfg.plant.grid.f_hz).round() as usize;
-    let h = metrics::harmonics(&t.i_s[a..b], cycles);
+    let h = spectrum(&t.i_s[a..b], 1.0 / (cfg.plant.grid.f_hz * dt)).expect("20 grid cycles");
     Figures {
         dv_connect: con.deviation_v,
         dv_disconnect: dis.deviation_v,

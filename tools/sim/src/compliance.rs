@@ -338,7 +338,7 @@ pub fn verdict(rms_a: &[f64], opts: &ComplianceOptions) -> Compliance {
 }
 
 /// [`verdict`] from percentages of the fundamental's peak (`percent[h]`,
-/// index = order, as [`crate::metrics::Harmonics`] holds them) and that
+/// index = order, as [`vsc_control::spectrum::Spectrum`] holds them) and that
 /// peak \[A\].
 pub fn verdict_from_percent(
     percent: &[f64],

@@ -8,12 +8,10 @@
 //!   the next load step (or the end);
 //! - settling time = from the step until the average last leaves
 //!   Vo_ref +- `band` (0.5 %); `None` if it is still outside at the window's end;
-//! - harmonics: the DFT (rustfft) of the line current over a whole number of
-//!   grid cycles, so every harmonic falls on a bin; %I_h = 100 |I_h| / |I_1|,
+//! - harmonics: `vsc_control::spectrum` (the one analyser) of the line
+//!   current over a whole number of grid cycles; %I_h = 100 |I_h| / |I_1|,
 //!   THD over orders 2..=40.
 
-use rustfft::FftPlanner;
-use rustfft::num_complex::Complex;
 use serde::Serialize;
 
 /// Trailing moving average over `window` samples (shorter at the start).
@@ -173,74 +171,6 @@ pub fn step_metrics(
     t.finish(to, dt)
 }
 
-/// Harmonic content of a periodic signal.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct Harmonics {
-    /// Peak amplitude of the fundamental.
-    pub fundamental_peak: f64,
-    /// Phase of the fundamental (cosine reference at the window start) \[rad\].
-    pub fundamental_phase: f64,
-    /// %I_h for h = 0..=40 (index = order; index 1 is 100).
-    pub percent: Vec<f64>,
-    /// THD over orders 2..=40 \[%\].
-    pub thd_percent: f64,
-}
-
-impl Harmonics {
-    /// Highest order reported.
-    pub const MAX_ORDER: usize = 40;
-
-    /// %I_h of one order (0 if above [`Self::MAX_ORDER`]).
-    pub fn pct(&self, order: usize) -> f64 {
-        self.percent.get(order).copied().unwrap_or(0.0)
-    }
-}
-
-/// Harmonics of `x`, which must hold exactly `cycles` fundamental periods.
-pub fn harmonics(x: &[f64], cycles: usize) -> Harmonics {
-    harmonics_with(&mut FftPlanner::new(), x, cycles)
-}
-
-/// [`harmonics`] with the caller's planner: series of one length share its
-/// plan (the twiddle factors are most of a short FFT's cost).
-pub fn harmonics_with(planner: &mut FftPlanner<f64>, x: &[f64], cycles: usize) -> Harmonics {
-    let n = x.len();
-    let cycles = cycles.max(1);
-    let mut buf: Vec<Complex<f64>> = x.iter().map(|&v| Complex::new(v, 0.0)).collect();
-    if n > 0 {
-        planner.plan_fft_forward(n).process(&mut buf);
-    }
-    let amp = |order: usize| -> Complex<f64> {
-        let k = order * cycles;
-        if n == 0 || k >= n / 2 {
-            Complex::new(0.0, 0.0)
-        } else {
-            buf[k] * (2.0 / n as f64)
-        }
-    };
-    let f1 = amp(1);
-    let a1 = f1.norm();
-    let mut percent = Vec::with_capacity(Harmonics::MAX_ORDER + 1);
-    let mut sq = 0.0;
-    for h in 0..=Harmonics::MAX_ORDER {
-        let p = if a1 > 0.0 {
-            100.0 * amp(h).norm() / a1
-        } else {
-            0.0
-        };
-        if h >= 2 {
-            sq += p * p;
-        }
-        percent.push(p);
-    }
-    Harmonics {
-        fundamental_peak: a1,
-        fundamental_phase: f1.arg(),
-        percent,
-        thd_percent: sq.sqrt(),
-    }
-}
-
 /// Mean of a slice (0 if empty).
 pub fn mean(x: &[f64]) -> f64 {
     if x.is_empty() {
@@ -263,25 +193,6 @@ pub fn peak_to_peak(x: &[f64]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn harmonics_of_a_known_signal() {
-        // 10 cycles of 400 samples: 5 A fundamental, 2 % third, 0.5 % fifth.
-        let n = 4000;
-        let x: Vec<f64> = (0..n)
-            .map(|i| {
-                let th = core::f64::consts::TAU * i as f64 / 400.0;
-                5.0 * (th + 0.3).cos() + 0.1 * (3.0 * th).cos() + 0.025 * (5.0 * th - 1.0).sin()
-            })
-            .collect();
-        let h = harmonics(&x, 10);
-        assert!((h.fundamental_peak - 5.0).abs() < 1e-9);
-        assert!((h.fundamental_phase - 0.3).abs() < 1e-9);
-        assert!((h.pct(3) - 2.0).abs() < 1e-9);
-        assert!((h.pct(5) - 0.5).abs() < 1e-9);
-        assert!(h.pct(7) < 1e-9);
-        assert!((h.thd_percent - (2.0f64.powi(2) + 0.5f64.powi(2)).sqrt()).abs() < 1e-9);
-    }
 
     #[test]
     fn moving_average_removes_the_ripple_it_spans() {

@@ -31,7 +31,8 @@ use vsc_plant::{Event as PlantEvent, Load, Plant, PlantError, Schedule};
 use vsc_proto::DaemonState;
 
 use crate::deployed::Deployed;
-use crate::metrics::{self, Harmonics, StepMetrics};
+use crate::metrics::{self, StepMetrics};
+use vsc_control::spectrum::{Spectrum, spectrum};
 
 /// Why a simulation could not run.
 #[derive(Debug, Error)]
@@ -48,6 +49,17 @@ pub enum SimError {
     /// The split topology's stage rejected its parameters.
     #[error("stage: {0}")]
     Stage(vsc_stage::StageError),
+    /// The analysis window holds less than one grid cycle of samples
+    /// (validation keeps it at least one cycle long).
+    #[error(
+        "scenario.analysis_window_s = [{from_s}, {to_s}] holds less than one grid cycle of samples"
+    )]
+    NoAnalysisWindow {
+        /// Window start \[s\].
+        from_s: f64,
+        /// Window end \[s\].
+        to_s: f64,
+    },
 }
 
 /// Waveforms sampled at every period (the samples the controller saw and
@@ -158,16 +170,16 @@ pub struct HarmonicSummary {
     pub percent: Vec<f64>,
 }
 
-impl From<&Harmonics> for HarmonicSummary {
-    fn from(h: &Harmonics) -> Self {
+impl From<&Spectrum> for HarmonicSummary {
+    fn from(h: &Spectrum) -> Self {
         Self {
             i1_peak_a: h.fundamental_peak,
             i3: h.pct(3),
             i5: h.pct(5),
             i7: h.pct(7),
             i9: h.pct(9),
-            thd: h.thd_percent,
-            percent: h.percent.clone(),
+            thd: h.thd_percent(),
+            percent: h.percent.to_vec(),
         }
     }
 }
@@ -379,10 +391,11 @@ pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Wavefo
     } else {
         (&win_v_s[..], &win_i_s[..], &win_ip_ref[..], &win_v_o[..])
     };
-    // One planner: i_s and v_s have the same length, so one plan.
-    let mut planner = rustfft::FftPlanner::new();
-    let h = metrics::harmonics_with(&mut planner, win_i_s, cycles);
-    let (p, q) = fundamental_powers(&mut planner, win_v_s, win_i_s, &h, cycles);
+    let h = spectrum(win_i_s, per_cycle as f64).ok_or(SimError::NoAnalysisWindow {
+        from_s: wa,
+        to_s: wb,
+    })?;
+    let (p, q) = fundamental_powers(win_v_s, win_i_s, &h, per_cycle);
 
     let report = SimReport {
         name: cfg.name.clone(),
@@ -447,16 +460,12 @@ fn first_due(t_s: f64, dt: f64, from: usize, n: usize) -> usize {
 
 /// Active power (mean of v i) and fundamental reactive power supplied to the
 /// grid (V1 I1 sin(phi_i - phi_v) / 2, positive for a leading current) over a
-/// whole number of cycles; `hi` is `metrics::harmonics(i, cycles)`.
-fn fundamental_powers(
-    planner: &mut rustfft::FftPlanner<f64>,
-    v: &[f64],
-    i: &[f64],
-    hi: &Harmonics,
-    cycles: usize,
-) -> (f64, f64) {
+/// whole number of cycles of `per_cycle` samples; `hi` is `i`'s spectrum.
+fn fundamental_powers(v: &[f64], i: &[f64], hi: &Spectrum, per_cycle: usize) -> (f64, f64) {
     let p = metrics::mean(&v.iter().zip(i).map(|(a, b)| a * b).collect::<Vec<_>>());
-    let hv = metrics::harmonics_with(planner, v, cycles);
+    let Some(hv) = spectrum(v, per_cycle as f64) else {
+        return (p, 0.0);
+    };
     let q = 0.5
         * hv.fundamental_peak
         * hi.fundamental_peak

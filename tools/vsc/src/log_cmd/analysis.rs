@@ -1,8 +1,9 @@
 //! The figures of `vsc log`: duration, messages, v_o statistics, the DC-bus
 //! deviation and settling on the half-grid-cycle average of v_o, and the
 //! line-current harmonics of the last second in Running state, with the
-//! run metrics of `vsc-sim` (`MovingAverage`, `harmonics`), so a recorded
-//! run and a simulated one are judged the same way.
+//! run metrics of `vsc-sim` (`MovingAverage`) and the one harmonic analyser
+//! (`vsc_control::spectrum`), so a recorded run and a simulated one are
+//! judged the same way.
 //!
 //! Rule: bounded memory whatever the recording's length (an hour at 20 kHz
 //! is 72 M ticks). The ticks are streamed twice, never kept: the first
@@ -22,7 +23,8 @@ use vsc_payload::TickRecord;
 use vsc_proto::DaemonState;
 use vsc_recorder::{RecoverReport, RunData};
 
-use vsc_sim::metrics::{MovingAverage, harmonics};
+use vsc_control::spectrum::spectrum;
+use vsc_sim::metrics::MovingAverage;
 use vsc_telemetry::harmonics::{Rates, grid_hz_of_mean_omega};
 
 /// Settling band: +-0.5 % of vo_ref (the one definition, vsc-control's).
@@ -404,15 +406,9 @@ impl SecondPass {
         let avail = self.seg_len.min(fs.round() as usize).min(self.ring.len());
         let seg = self.ring.range(self.ring.len() - avail..);
         let f = grid_hz_of_mean_omega(seg.clone().map(|x| x.1).sum::<f64>() / avail.max(1) as f64);
-        let cycles = (avail as f64 * f / fs + 1e-9).floor() as usize;
-        if cycles == 0 {
-            return None;
-        }
-        let n = ((cycles as f64 * fs / f).round() as usize).min(avail);
-        let win = self.ring.range(self.ring.len() - n..);
-        let from_ns = win.clone().next().map_or(0, |x| x.2);
-        let i_s: Vec<f64> = win.map(|x| x.0).collect();
-        let h = harmonics(&i_s, cycles);
+        let i_s: Vec<f64> = seg.clone().map(|x| x.0).collect();
+        let h = spectrum(&i_s, fs / f)?;
+        let from_ns = seg.clone().nth(h.start).map_or(0, |x| x.2);
         let compliance = vsc_sim::compliance::verdict_from_percent(
             &h.percent,
             h.fundamental_peak,
@@ -420,15 +416,15 @@ impl SecondPass {
         );
         let lh = LineHarmonics {
             from_s: from_ns.saturating_sub(t0_ns) as f64 * 1e-9,
-            window_s: n as f64 * dt,
-            cycles,
+            window_s: h.window_samples * dt,
+            cycles: h.cycles,
             f_grid_hz: f,
             i1_peak_a: h.fundamental_peak,
             i3_percent: h.pct(3),
             i5_percent: h.pct(5),
             i7_percent: h.pct(7),
             i9_percent: h.pct(9),
-            thd_percent: h.thd_percent,
+            thd_percent: h.thd_percent(),
         };
         Some((lh, compliance))
     }

@@ -15,17 +15,18 @@
 //! [`EVENT_LOG`] transitions, the daemon's declared losses
 //! (`telemetry/gaps`, per reason) and the compliance verdict of the line
 //! current (from the newest state message's harmonics: the hub's window
-//! of five grid cycles, orders 2-39; [`vsc_sim::compliance`], default
+//! of five grid cycles, orders 2-40; [`vsc_sim::compliance`], default
 //! options, as `vsc sim` and `vsc log`).
 
 use std::collections::{BTreeMap, VecDeque};
 
 use serde::Serialize;
+use vsc_control::spectrum::Spectrum;
 use vsc_payload::{DeadlineRecord, EventMsg, GapMsg, RunInfo, StateMsg, TickRecord};
 use vsc_proto::{DaemonState, Faults};
 use vsc_sim::compliance::{Compliance, ComplianceOptions, verdict_from_percent};
 use vsc_telemetry::Incoming;
-use vsc_telemetry::harmonics::{Harmonics, Window};
+use vsc_telemetry::harmonics::Window;
 
 /// Records kept for the harmonics and the i_s chart: 200 ms at 20 kHz and
 /// the closing sample, 10 grid cycles at 50 Hz.
@@ -37,7 +38,7 @@ pub const EVENT_LOG: usize = 50;
 /// Window of the batch-rate estimate \[ns\].
 pub const RATE_WINDOW_NS: u64 = 2_000_000_000;
 /// The harmonics are recomputed at most this often while batches arrive
-/// \[ns\] (a DFT of 39 orders over the window costs ~1 ms).
+/// \[ns\] (a DFT of 41 orders over the window costs ~1 ms).
 pub const HARMONICS_EVERY_NS: u64 = 100_000_000;
 /// A rig silent for this long is shown as stale \[ns\].
 pub const STALE_NS: u64 = 2_000_000_000;
@@ -100,7 +101,7 @@ pub struct Rig {
     pub vo_history: VecDeque<(f64, f64)>,
     /// Line-current harmonics of the window (refreshed every
     /// [`HARMONICS_EVERY_NS`]).
-    pub harmonics: Option<Harmonics>,
+    pub harmonics: Option<Spectrum>,
     harmonics_at_ns: Option<u64>,
     /// Arrival times of the batches of the last [`RATE_WINDOW_NS`].
     batch_arrivals: VecDeque<u64>,
@@ -221,7 +222,7 @@ impl Rig {
 
     /// Recomputes [`Rig::harmonics`] from the window now.
     pub fn refresh_harmonics(&mut self, now_ns: u64) {
-        self.harmonics = self.window.harmonics();
+        self.harmonics = self.window.spectrum();
         self.harmonics_at_ns = Some(now_ns);
     }
 
@@ -252,7 +253,7 @@ impl Rig {
     /// %I3: from the sample batches, else the newest state message's.
     pub fn i3_percent(&self) -> Option<f64> {
         self.harmonics
-            .map(|h| h.i3_percent())
+            .map(|h| h.pct(3))
             .or_else(|| self.state_msg.as_ref().and_then(|m| m.i3_percent))
     }
 
@@ -296,7 +297,7 @@ impl Rig {
     }
 
     fn summary(&self, now_ns: u64) -> RigSummary {
-        let harmonics = self.window.harmonics().or(self.harmonics);
+        let harmonics = self.window.spectrum().or(self.harmonics);
         RigSummary {
             batches: self.batches,
             samples: self.samples,
@@ -314,7 +315,7 @@ impl Rig {
             vo_mean: self.vo_mean(),
             f_grid_hz: self.f_hz,
             i3_percent: harmonics
-                .map(|h| h.i3_percent())
+                .map(|h| h.pct(3))
                 .or_else(|| self.state_msg.as_ref().and_then(|m| m.i3_percent)),
             harmonics: harmonics.map(HarmonicsSummary::from),
             deadline: self.deadline,
@@ -528,7 +529,7 @@ impl GapsSummary {
     }
 }
 
-/// [`Harmonics`] with named orders, for the JSON summary.
+/// A [`Spectrum`] with named orders, for the JSON summary.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct HarmonicsSummary {
     /// Grid cycles analysed.
@@ -547,16 +548,16 @@ pub struct HarmonicsSummary {
     pub thd_percent: f64,
 }
 
-impl From<Harmonics> for HarmonicsSummary {
-    fn from(h: Harmonics) -> Self {
+impl From<Spectrum> for HarmonicsSummary {
+    fn from(h: Spectrum) -> Self {
         HarmonicsSummary {
             cycles: h.cycles,
-            fundamental_a: h.fundamental_a,
-            i3_percent: h.percent[0],
-            i5_percent: h.percent[1],
-            i7_percent: h.percent[2],
-            i9_percent: h.percent[3],
-            thd_percent: h.thd_percent,
+            fundamental_a: h.fundamental_peak,
+            i3_percent: h.pct(3),
+            i5_percent: h.pct(5),
+            i7_percent: h.pct(7),
+            i9_percent: h.pct(9),
+            thd_percent: h.thd_percent(),
         }
     }
 }
@@ -697,10 +698,10 @@ mod tests {
         // contiguous records, 10 cycles: the harmonics are those of i_s.
         assert_eq!(a.window.len(), 4001);
         assert_eq!(a.window.resets(), 1);
-        let h = a.window.harmonics().unwrap();
+        let h = a.window.spectrum().unwrap();
         assert_eq!(h.cycles, 10);
-        assert!((h.i3_percent() - 2.0).abs() < 1e-6, "{h:?}");
-        assert!((h.fundamental_a - 6.0).abs() < 1e-9);
+        assert!((h.pct(3) - 2.0).abs() < 1e-6, "{h:?}");
+        assert!((h.fundamental_peak - 6.0).abs() < 1e-9);
         // v_o: the 100 Hz ripple averages out over the window.
         assert!((a.vo_mean().unwrap() - 400.0).abs() < 1e-6);
 

@@ -257,12 +257,12 @@ fn rig_detail(f: &mut Frame, area: Rect, r: &Rig, now_ns: u64) {
     .areas(bottom);
     let h_lines: Vec<Line> = match r.harmonics {
         Some(h) => vec![
-            Line::from(format!("I1   {:8.3} A", h.fundamental_a)),
-            Line::from(format!("%I3  {:8.3}", h.percent[0])),
-            Line::from(format!("%I5  {:8.3}", h.percent[1])),
-            Line::from(format!("%I7  {:8.3}", h.percent[2])),
-            Line::from(format!("%I9  {:8.3}", h.percent[3])),
-            Line::from(format!("THD  {:8.3} %", h.thd_percent)),
+            Line::from(format!("I1   {:8.3} A", h.fundamental_peak)),
+            Line::from(format!("%I3  {:8.3}", h.pct(3))),
+            Line::from(format!("%I5  {:8.3}", h.pct(5))),
+            Line::from(format!("%I7  {:8.3}", h.pct(7))),
+            Line::from(format!("%I9  {:8.3}", h.pct(9))),
+            Line::from(format!("THD  {:8.3} %", h.thd_percent())),
             Line::from(format!("over {} cycles", h.cycles)),
         ],
         None => vec![Line::from("no line current")],
