@@ -9,7 +9,7 @@ use std::path::Path;
 use thiserror::Error;
 use vsc_control::controller::{ControlError, CurrentLoopParams, PllParams};
 use vsc_control::design::{self, Bandwidth, DcBusDesign, DcBusPlant, DesignSpec, Margin, Scheme};
-use vsc_control::feasibility::Infeasible;
+use vsc_control::feasibility::{Infeasible, LoopContext};
 use vsc_control::report::DesignReport;
 
 use vsc_tick::params::{ProtectParams, SupervisorParams};
@@ -172,8 +172,10 @@ pub enum Action {
     GridFreqHz(f64),
     /// New reactive power setpoint \[var\].
     QRefVar(f64),
-    /// New DC-bus reference \[V\].
-    VoRefV(f64),
+    /// New DC-bus reference \[V\], with the design made for it as a remote
+    /// set of `vo_ref_v` makes it ([`DesignReport::retuned`], checked
+    /// against the trips by the validation).
+    VoRefV(f64, DcBusDesign),
 }
 
 impl Action {
@@ -269,6 +271,9 @@ pub struct SimConfig {
     pub protect: ProtectParams,
     /// The file's start-up and restart policy (`[supervisor]`).
     pub supervisor: SupervisorParams,
+    /// Where the designed loop runs (the daemon's tables of the same
+    /// file): what a redesign is judged in.
+    pub loop_context: LoopContext,
 }
 
 impl SimConfig {
@@ -577,7 +582,7 @@ pub fn validate(raw: RawFile, default_name: &str) -> Result<SimConfig, ConfigErr
     let scenario = raw
         .scenario
         .as_ref()
-        .map(|s| scenario(s, design.plant.v1_peak, plant.grid.f_hz))
+        .map(|s| scenario(s, plant.grid.f_hz, &report, &file.loop_context))
         .transpose()?;
     if let Some(sc) = &scenario {
         plant.fidelity = match sc.model {
@@ -606,6 +611,7 @@ pub fn validate(raw: RawFile, default_name: &str) -> Result<SimConfig, ConfigErr
         warnings,
         protect,
         supervisor,
+        loop_context: file.loop_context,
     })
 }
 
@@ -842,7 +848,14 @@ fn current_bandwidth(
     }
 }
 
-fn scenario(s: &RawScenario, v1_peak: f64, grid_freq: f64) -> Result<Scenario, ConfigError> {
+/// The scenario of a file whose design is `report`, run in `ctx`.
+fn scenario(
+    s: &RawScenario,
+    grid_freq: f64,
+    report: &DesignReport,
+    ctx: &LoopContext,
+) -> Result<Scenario, ConfigError> {
+    let v1_peak = report.design.plant.v1_peak;
     let model = match s.model.as_str() {
         "switched" => ModelKind::Switched,
         "averaged" => ModelKind::Averaged,
@@ -897,7 +910,7 @@ fn scenario(s: &RawScenario, v1_peak: f64, grid_freq: f64) -> Result<Scenario, C
         last = t;
         events.push(Event {
             t_s: t,
-            action: action(i, e)?,
+            action: action(i, e, report, ctx)?,
         });
     }
     Ok(Scenario {
@@ -910,7 +923,12 @@ fn scenario(s: &RawScenario, v1_peak: f64, grid_freq: f64) -> Result<Scenario, C
     })
 }
 
-fn action(i: usize, e: &RawEvent) -> Result<Action, ConfigError> {
+fn action(
+    i: usize,
+    e: &RawEvent,
+    report: &DesignReport,
+    ctx: &LoopContext,
+) -> Result<Action, ConfigError> {
     let key = format!("scenario.events[{i}].value");
     let need = |lo: f64, hi: f64| -> Result<f64, ConfigError> {
         match e.value {
@@ -925,7 +943,19 @@ fn action(i: usize, e: &RawEvent) -> Result<Action, ConfigError> {
         "grid_scale" => Action::GridScale(need(0.0, 2.0)?),
         "grid_freq_hz" => Action::GridFreqHz(need(40.0, 70.0)?),
         "q_ref_var" => Action::QRefVar(need(-1e5, 1e5)?),
-        "vo_ref_v" => Action::VoRefV(need(0.0, 1000.0)?),
+        "vo_ref_v" => {
+            let v = need(0.0, 1000.0)?;
+            let redesign = report.retuned(&report.retune_at(v), ctx).map_err(|reason| {
+                out_of_range(
+                    &key,
+                    v,
+                    format!(
+                        "a Vo_ref whose redesign (as a remote set of vo_ref_v makes it) is feasible and rides a full-load step: {reason}"
+                    ),
+                )
+            })?;
+            Action::VoRefV(v, redesign.design)
+        }
         other => {
             return Err(out_of_range(
                 format!("scenario.events[{i}].action"),

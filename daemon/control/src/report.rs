@@ -9,9 +9,12 @@
 //! the [`analysis`] functions stay the maths a sweep or a capacitance
 //! search applies to its candidate designs.
 
+use thiserror::Error;
+
 use crate::analysis::{self, AnalysisError};
-use crate::design::Table2Row;
-use crate::feasibility::Feasibility;
+use crate::controller::ControlError;
+use crate::design::{self, Bandwidth, DcBusPlant, DesignError, DesignSpec, Margin, Table2Row};
+use crate::feasibility::{self, Feasibility, Infeasible, LoopContext};
 use crate::{DcBusDesign, Scheme};
 
 /// The power step of the paper's Table 2 \[W\].
@@ -21,6 +24,43 @@ pub const ITAE_STEP_W: f64 = 1000.0;
 /// The grid-voltage factors of the section 5 robustness check (V1 x 0.7,
 /// x 1, x 1.3: the process gain moves with V1).
 pub const ROBUSTNESS_V1_FACTORS: [f64; 3] = [0.7, 1.0, 1.3];
+
+/// The %I3 a retune starts from when the design in force is the notch
+/// scheme's (whose %I3 is 0 by design): the paper's 2 %.
+pub const NOTCH_FALLBACK_I3_PERCENT: f64 = 2.0;
+
+/// What a change of setpoint or targets asks the design for (a remote set,
+/// a simulated scenario's `vo_ref_v` event).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Retune {
+    /// The new Vo_ref \[V\] (the plant gain `V1 / (2 Vo_ref Co)` moves with
+    /// it).
+    pub vo_ref_v: f64,
+    /// The scheme.
+    pub scheme: Scheme,
+    /// The %I3 target (ignored by the notch scheme).
+    pub target_i3_percent: f64,
+    /// The phase margin \[deg\].
+    pub phase_margin_deg: f64,
+}
+
+/// Why a retune is refused.
+#[derive(Clone, Debug, PartialEq, Error)]
+pub enum RetuneError {
+    /// Section 4's procedure cannot make the design.
+    #[error(transparent)]
+    Design(#[from] DesignError),
+    /// The design is outside what the controller accepts.
+    #[error(transparent)]
+    Invalid(#[from] ControlError),
+    /// The design is not feasible where the loop runs, or trips on a
+    /// full-load step.
+    #[error(transparent)]
+    Infeasible(#[from] Infeasible),
+    /// Its figures cannot be computed.
+    #[error(transparent)]
+    Analysis(#[from] AnalysisError),
+}
 
 /// The open loop at one grid-voltage factor.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -72,6 +112,53 @@ impl DesignReport {
             itae_v_s2: analysis::itae(&design, ITAE_STEP_W),
             robustness,
         })
+    }
+
+    /// The design for `to` (section 4's procedure; for the notch scheme its
+    /// crossover of least ITAE at the phase margin, with this design's Q if
+    /// it is a notch design, else the default), checked as a whole and
+    /// against the trips in `ctx` (a retune must not make the rig trip on
+    /// a normal load step), with its report. The one redesign path: the
+    /// daemon's remote sets and the simulation's setpoint events.
+    pub fn retuned(&self, to: &Retune, ctx: &LoopContext) -> Result<DesignReport, RetuneError> {
+        let plant = DcBusPlant {
+            vo_ref: to.vo_ref_v,
+            ..self.design.plant
+        };
+        let pm = to.phase_margin_deg;
+        let d = if to.scheme == Scheme::Notch {
+            // %I3 is 0 at any crossover when the notch is tuned.
+            let q = self.notch_q().unwrap_or(crate::notch_design::Q_DEFAULT);
+            crate::notch_design::best_crossover_hz(&plant, pm, q)
+                .and_then(|f| crate::notch_design::design(&plant, pm, f, q))?
+        } else {
+            design::design(&DesignSpec {
+                scheme: to.scheme,
+                margin: Margin::PhaseMarginDeg(pm),
+                bandwidth: Bandwidth::TargetI3Percent(to.target_i3_percent),
+                plant,
+            })?
+        };
+        crate::dc_bus::validate_design(&d)?;
+        let feasible = feasibility::check_against_trips(&d, ctx)?;
+        Ok(DesignReport::new(d, feasible)?)
+    }
+
+    /// The targets of this design, at `vo_ref_v`: what a retune that
+    /// changes only the setpoint asks for (the notch scheme's %I3 target
+    /// is [`NOTCH_FALLBACK_I3_PERCENT`], for a later switch to a scheme
+    /// designed for a %I3).
+    pub fn retune_at(&self, vo_ref_v: f64) -> Retune {
+        Retune {
+            vo_ref_v,
+            scheme: self.design.scheme,
+            target_i3_percent: if self.design.scheme == Scheme::Notch {
+                NOTCH_FALLBACK_I3_PERCENT
+            } else {
+                self.i3_percent()
+            },
+            phase_margin_deg: self.design.phase_margin_deg,
+        }
     }
 
     /// The scheme's label (`control.scheme`).

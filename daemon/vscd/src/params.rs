@@ -25,9 +25,9 @@
 
 use vsc_config::daemon::DaemonFile;
 use vsc_config::telemetry::RemoteParams;
-use vsc_control::design::{self, Bandwidth, DcBusDesign, DcBusPlant, DesignSpec, Margin, Scheme};
-use vsc_control::feasibility::{self, LoopContext};
-use vsc_control::report::DesignReport;
+use vsc_control::design::{DcBusDesign, Scheme};
+use vsc_control::feasibility::LoopContext;
+use vsc_control::report::{DesignReport, Retune, RetuneError};
 use vsc_payload::{Params, ParamsRequest, RemoteCommand};
 
 use crate::supervisor::{Command, ParamUpdate};
@@ -36,7 +36,6 @@ use crate::supervisor::{Command, ParamUpdate};
 #[derive(Clone, Debug, PartialEq)]
 pub struct ParamsCore {
     remote: RemoteParams,
-    plant: DcBusPlant,
     vo_ref_v: f64,
     q_ref_var: f64,
     i3_percent: f64,
@@ -44,27 +43,19 @@ pub struct ParamsCore {
     loop_context: LoopContext,
 }
 
-/// The %I3 target of a rig configured with the notch scheme, used when it
-/// switches to a scheme designed for a %I3 (the paper's 2 %).
-const NOTCH_FALLBACK_I3_PERCENT: f64 = 2.0;
-
 impl ParamsCore {
     /// The parameters of a validated daemon configuration.
     pub fn new(file: &DaemonFile) -> Self {
         let report = file.report;
-        let design = report.design;
         Self {
             remote: file.remote,
-            plant: design.plant,
             vo_ref_v: file.rig.controller.vo_ref_v,
             q_ref_var: file.rig.controller.q_ref_var,
             // The notch's %I3 is 0 by design: the target a switch to the
             // other schemes starts from is then the paper's 2 %.
-            i3_percent: if design.scheme == Scheme::Notch {
-                NOTCH_FALLBACK_I3_PERCENT
-            } else {
-                report.i3_percent()
-            },
+            i3_percent: report
+                .retune_at(file.rig.controller.vo_ref_v)
+                .target_i3_percent,
             report,
             loop_context: file.loop_context,
         }
@@ -169,42 +160,22 @@ impl ParamsCore {
             || pm != self.report.design.phase_margin_deg;
         let mut new_design = None;
         if redesign {
-            let plant = DcBusPlant {
-                vo_ref: next.vo_ref_v,
-                ..self.plant
+            let to = Retune {
+                vo_ref_v: next.vo_ref_v,
+                scheme,
+                target_i3_percent: next.i3_percent,
+                phase_margin_deg: pm,
             };
-            let d = if scheme == Scheme::Notch {
-                // %I3 is 0 at any crossover when the notch is tuned: the
-                // notch scheme takes its crossover of least ITAE at the
-                // phase margin, with the rig's Q (or the default).
-                let q = if self.report.design.scheme == Scheme::Notch {
-                    self.report.design.notch_q
-                } else {
-                    vsc_control::notch_design::Q_DEFAULT
-                };
-                vsc_control::notch_design::best_crossover_hz(&plant, pm, q)
-                    .and_then(|f| vsc_control::notch_design::design(&plant, pm, f, q))
-            } else {
-                design::design(&DesignSpec {
-                    scheme,
-                    margin: Margin::PhaseMarginDeg(pm),
-                    bandwidth: Bandwidth::TargetI3Percent(next.i3_percent),
-                    plant,
-                })
-            }
-            .map_err(|e| format!("design refused: {e}"))?;
-            vsc_control::dc_bus::validate_design(&d).map_err(|e| format!("design refused: {e}"))?;
-            let feasible = feasibility::check_against_trips(&d, &self.loop_context).map_err(|e| {
-                format!(
+            next.report = self.report.retuned(&to, &self.loop_context).map_err(|e| match e {
+                RetuneError::Infeasible(e) => format!(
                     "design refused: scheme = {:?}, phase_margin_deg = {pm}, target_i3_percent = {}, vo_ref_v = {} (each inside its bound) make together a design that is not feasible: {e}",
                     scheme.name(),
                     next.i3_percent,
                     next.vo_ref_v
-                )
+                ),
+                e => format!("design refused: {e}"),
             })?;
-            next.report =
-                DesignReport::new(d, feasible).map_err(|e| format!("design refused: {e}"))?;
-            new_design = Some(d);
+            new_design = Some(next.report.design);
         }
         let update = ParamUpdate {
             vo_ref_v: next.vo_ref_v,

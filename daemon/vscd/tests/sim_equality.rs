@@ -199,3 +199,94 @@ fn split_topology_vsc_sim_and_vscd_lockstep_agree_report_for_report() {
         );
     }
 }
+
+/// After a setpoint change everything follows it: a scenario's `vo_ref_v`
+/// event is the remote set of the same key, redesign included (section 4's
+/// procedure for the new Vo_ref: the plant gain `V1 / (2 Vo_ref Co)` moves
+/// with it). The design the event carries is, to the bit, the one the
+/// daemon's `params/set` makes; the simulated bus settles at the new
+/// setpoint with it; and an event whose design would trip on the full-load
+/// disconnection is refused by the validation with the reason the daemon
+/// refuses the set with.
+#[test]
+fn a_vo_ref_event_is_redesigned_as_the_remote_set_is() {
+    let text = CONFIG.replace(
+        "events = [\n",
+        "events = [\n    { t_s = 0.1, action = \"vo_ref_v\", value = 420.0 },\n",
+    );
+    let cfg = vsc_config::parse_str(&text, "sim-equality").expect("valid");
+    let events = &cfg.scenario.as_ref().expect("scenario").events;
+    let vsc_config::Action::VoRefV(v, design) = events[0].action else {
+        panic!("{:?}", events[0]);
+    };
+    assert_eq!(v, 420.0);
+
+    let mut s = settings(&text);
+    s.file.remote.allow_set = true;
+    let (next, update) = vscd::params::ParamsCore::new(&s.file)
+        .prepare(br#"{"vo_ref_v": 420}"#)
+        .expect("the set is accepted");
+    // Debug prints each f64 exactly (shortest round trip), NaN (the
+    // improved scheme's unused xi) included, which `==` would refuse.
+    let exact = |d: &vsc_control::DcBusDesign| format!("{d:?}");
+    assert_eq!(
+        update.design.as_ref().map(exact),
+        Some(exact(&design)),
+        "the daemon's redesign"
+    );
+    assert_eq!(exact(next.design()), exact(&design));
+    assert_eq!(design.plant.vo_ref, 420.0);
+    // Same targets (%I3 and phase margin), new plant gain: new gains.
+    assert!((design.phase_margin_deg - cfg.design.phase_margin_deg).abs() < 1e-12);
+    assert!(
+        design.kp != cfg.design.kp,
+        "{} {}",
+        design.kp,
+        cfg.design.kp
+    );
+    assert!(
+        (next.report().i3_percent() - cfg.report.i3_percent()).abs() < 1e-6,
+        "%I3 {} for {}",
+        next.report().i3_percent(),
+        cfg.report.i3_percent()
+    );
+
+    // The run: Vo_ref slews to 420 V, the load steps are measured there.
+    let (report, w) = vsc_sim::run(&cfg).expect("vsc sim runs");
+    assert!(report.faults.is_empty(), "{:?}", report.faults);
+    assert!(
+        (report.vo_mean_v - 420.0).abs() < 0.5,
+        "mean v_o {:.3} V under load",
+        report.vo_mean_v
+    );
+    assert!(w.ticks.last().is_some_and(|r| r.vo_ref == 420.0));
+    let connect = report.connect.expect("connect measured");
+    assert!(connect.settling_s.is_some(), "{connect:?} against 420 V");
+
+    // A setpoint whose design trips: refused by `vsc sim`'s validation as
+    // the daemon refuses the set. At 470 V the redesigned loop's overshoot
+    // after the full-load disconnection (160 ohm at 470 V: 1381 W) passes
+    // the 480 V trip.
+    let bad = text.replace("value = 420.0", "value = 470.0");
+    let e = vsc_config::parse_str(&bad, "bad").expect_err("refused");
+    let msg = e.to_string();
+    let mut s = settings(&text);
+    s.file.remote.allow_set = true;
+    s.file.remote.vo_ref_max_v = 475.0;
+    let daemon = vscd::params::ParamsCore::new(&s.file)
+        .prepare(br#"{"vo_ref_v": 470}"#)
+        .expect_err("the daemon refuses the set");
+    assert!(
+        msg.contains("scenario.events[0].value")
+            && msg.contains("470")
+            && msg.contains("full-load disconnection")
+            && msg.contains("protect.vo_max_v = 480.0"),
+        "{msg}"
+    );
+    assert!(daemon.contains("not feasible"), "{daemon}");
+    assert_eq!(
+        msg.rsplit(": ").next(),
+        daemon.rsplit(": ").next(),
+        "same reason: {msg} / {daemon}"
+    );
+}

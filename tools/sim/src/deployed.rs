@@ -19,7 +19,7 @@
 //! No plant here: [`crate::runner`] samples and steps it.
 
 use vsc_config::{Sensing, SimConfig, Topology};
-use vsc_control::{Duty, Samples};
+use vsc_control::{DcBusDesign, Duty, Samples};
 use vsc_proto::{
     CanBase, Counter, DaemonState, Encode, Faults, Message, Reference, StageReport, TickRecord,
     decode, encode,
@@ -114,17 +114,26 @@ impl Deployed {
     }
 
     /// A scenario's `vo_ref_v` event: a parameter set with Q_ref
-    /// unchanged, acting at the next voltage-loop boundary (through the
-    /// supervisor: Vo_ref slews at `supervisor.ramp_v_per_s`).
-    pub fn set_vo_ref_v(&mut self, v: f64) {
+    /// unchanged and the design made for `v` (the validation made it as a
+    /// remote set does, [`vsc_control::report::DesignReport::retuned`]),
+    /// acting at the next voltage-loop boundary (through the supervisor:
+    /// Vo_ref slews at `supervisor.ramp_v_per_s`).
+    pub fn set_vo_ref_v(&mut self, v: f64, design: DcBusDesign) {
         self.set.vo_ref_v = v;
-        self.pending = Some(self.set);
+        self.pending = Some(ParamUpdate {
+            design: Some(design),
+            ..self.set
+        });
     }
 
-    /// A scenario's `q_ref_var` event, as [`Self::set_vo_ref_v`].
+    /// A scenario's `q_ref_var` event, as [`Self::set_vo_ref_v`] (a
+    /// design still pending from one stays pending).
     pub fn set_q_ref_var(&mut self, q: f64) {
         self.set.q_ref_var = q;
-        self.pending = Some(self.set);
+        self.pending = Some(ParamUpdate {
+            design: self.pending.and_then(|p| p.design),
+            ..self.set
+        });
     }
 
     /// The current loop's line-current reference after the last period

@@ -302,7 +302,7 @@ pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Wavefo
                 Action::GridScale(s) => plant.apply(PlantEvent::GridScale(s))?,
                 Action::GridFreqHz(f) => plant.apply(PlantEvent::GridFreq(f))?,
                 Action::QRefVar(q) => ctl.set_q_ref_var(q),
-                Action::VoRefV(v) => ctl.set_vo_ref_v(v),
+                Action::VoRefV(v, design) => ctl.set_vo_ref_v(v, design),
             }
             let vo_ref = ctl.vo_ref();
             if ev.action.is_load_change() {
