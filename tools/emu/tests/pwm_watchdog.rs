@@ -146,7 +146,11 @@ fn realtime_clock_keeps_rate_and_watchdog_fires_within_timeout() {
     peer_cfg.answer_below = STOP_AT;
     let stop = Arc::new(AtomicBool::new(false));
     let stop_peer = Arc::clone(&stop);
-    let mut ctl = controller(&cfg);
+    // A peer that latches nothing: on a loaded host the realtime emulator
+    // skips periods and runs on stale duty, and the daemon's protections
+    // would switch the PWM off before the answers stop (overvoltage, once
+    // in a full run on 2 shared cores), which is not the watchdog.
+    let mut ctl = unlatched(&cfg);
     let peer = thread::spawn(move || {
         let log = run_controller_peer(&mut peer_bus, &mut ctl, &peer_cfg);
         stop_peer.store(true, Ordering::Relaxed);
