@@ -52,10 +52,10 @@ fn notch_config_runs_in_both_topologies_and_beats_example_2() {
             topology.label(),
             c.deviation_v,
             d.deviation_v,
-            r.harmonics.i3,
-            r.harmonics.thd
+            r.harmonics.i3_percent,
+            r.harmonics.thd_percent
         );
-        assert!(r.harmonics.i3 < 0.5, "{}", r.harmonics.i3);
+        assert!(r.harmonics.i3_percent < 0.5, "{}", r.harmonics.i3_percent);
         assert!(
             d.deviation_v < 0.5 * ex2_dv,
             "{} vs {ex2_dv}",

@@ -45,11 +45,11 @@ fn check_harmonics(model: ModelKind) {
         let h = &report(ex, model).harmonics;
         let want = TABLE3_I3[ex - 1];
         assert!(
-            (h.i3 - want).abs() <= 0.3,
+            (h.i3_percent - want).abs() <= 0.3,
             "example {ex} {model:?}: %I3 = {:.3}, paper Table 3 {want} +- 0.3",
-            h.i3
+            h.i3_percent
         );
-        for (order, v) in [(5, h.i5), (7, h.i7), (9, h.i9)] {
+        for (order, v) in [(5, h.i5_percent), (7, h.i7_percent), (9, h.i9_percent)] {
             assert!(v < 0.3, "example {ex} {model:?}: %I{order} = {v:.3} >= 0.3");
         }
     }
@@ -185,8 +185,8 @@ fn halving_the_switched_substep_changes_i3_by_less_than_0_02_pp() {
     let h = base.plant.max_substep_s;
     let mut fine = base.clone();
     fine.plant.max_substep_s = h / 2.0;
-    let a = vsc_sim::run(&base).expect("runs").0.harmonics.i3;
-    let b = vsc_sim::run(&fine).expect("runs").0.harmonics.i3;
+    let a = vsc_sim::run(&base).expect("runs").0.harmonics.i3_percent;
+    let b = vsc_sim::run(&fine).expect("runs").0.harmonics.i3_percent;
     assert!(
         (a - b).abs() < 0.02,
         "%I3 {a:.4} at {h:e} s vs {b:.4} at half the step"
@@ -204,12 +204,12 @@ fn reactive_power_does_not_change_i3() {
                 .0
         };
         for p in [0.0, 960.0] {
-            let q0 = run(960.0, 0.0).harmonics.i3;
+            let q0 = run(960.0, 0.0).harmonics.i3_percent;
             let r = run(p, 1000.0);
             assert!(
-                (r.harmonics.i3 - q0).abs() <= 0.2,
+                (r.harmonics.i3_percent - q0).abs() <= 0.2,
                 "example {ex} P={p}: %I3 {:.3} with Q=1000 var vs {q0:.3} with Q=0",
-                r.harmonics.i3
+                r.harmonics.i3_percent
             );
             assert!(
                 (r.grid_q_var - 1000.0).abs() < 50.0,

@@ -43,8 +43,8 @@ fn split_reproduces_the_full_topology_at_4_and_2_khz() {
                 fc.deviation_v,
                 sd.deviation_v,
                 fd.deviation_v,
-                split.harmonics.i3,
-                full.harmonics.i3
+                split.harmonics.i3_percent,
+                full.harmonics.i3_percent
             );
             assert!(
                 (sc.deviation_v - fc.deviation_v).abs() <= 1.0,
@@ -59,10 +59,10 @@ fn split_reproduces_the_full_topology_at_4_and_2_khz() {
                 fd.deviation_v
             );
             assert!(
-                (split.harmonics.i3 - full.harmonics.i3).abs() <= 0.2,
+                (split.harmonics.i3_percent - full.harmonics.i3_percent).abs() <= 0.2,
                 "example {ex}, divider {divider}: %I3 {} vs full {}",
-                split.harmonics.i3,
-                full.harmonics.i3
+                split.harmonics.i3_percent,
+                full.harmonics.i3_percent
             );
             // Still regulating: the bus settles back at Vo_ref.
             assert!(sd.settling_s.is_some(), "example {ex}: no settling");

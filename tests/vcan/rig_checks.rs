@@ -282,7 +282,7 @@ fn lockstep_run_reproduces_tables_2_and_3() {
         other => panic!("VSC_CHECK_EXAMPLE={other:?}: expected 1 or 2"),
     };
     let j = summary();
-    let i3 = num(&j, &["harmonics", "pct_3"]);
+    let i3 = num(&j, &["harmonics", "i3_percent"]);
     let dev = num(&j, &["disconnect", "deviation_v"]);
     let window = &j["window_s"];
     println!(
@@ -622,7 +622,7 @@ fn lockstep_2khz_run_holds_400_v() {
         "2 kHz lockstep at bus.bitrate {}: %I3 {:.3} over {}; deviation at connect {:.2} V, at \
          disconnect {:.2} V; mean v_o {:.2} V",
         s.file.bus.bitrate,
-        num(&j, &["harmonics", "pct_3"]),
+        num(&j, &["harmonics", "i3_percent"]),
         j["window_s"],
         num(&j, &["connect", "deviation_v"]),
         num(&j, &["disconnect", "deviation_v"]),

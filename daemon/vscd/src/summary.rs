@@ -39,7 +39,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 
 use vsc_control::spectrum::{Spectrum, spectrum};
-use vsc_sim::metrics::{self, MovingAverage, StepMetrics, StepTracker};
+use vsc_sim::metrics::{self, HarmonicFigures, MovingAverage, StepMetrics, StepTracker};
 
 use crate::deadline::{DeadlineMonitor, Group, GroupStats, Stat};
 use crate::r#loop::{LoopOutcome, TickRecord};
@@ -921,20 +921,15 @@ fn jrecording(r: &Option<RecordingFigures>) -> String {
 impl Summary {
     /// The report as one JSON object (`vscd --json FILE`), for scripts and
     /// tests: the same figures as the text, keys named as the fields,
-    /// harmonics as `pct_3`, `pct_5`, `pct_7`, `thd_percent` and
-    /// `fundamental_peak`; absent figures are `null`.
+    /// harmonics as every report names them ([`HarmonicFigures`]:
+    /// `i3_percent`, `thd_percent`, `i1_peak_a`, ...); absent figures are
+    /// `null`.
     pub fn to_json(&self) -> String {
-        let harmonics = match &self.harmonics {
-            Some(h) => format!(
-                "{{\"pct_3\":{},\"pct_5\":{},\"pct_7\":{},\"thd_percent\":{},\"fundamental_peak\":{}}}",
-                jnum(h.pct(3)),
-                jnum(h.pct(5)),
-                jnum(h.pct(7)),
-                jnum(h.thd_percent()),
-                jnum(h.fundamental_peak)
-            ),
-            None => "null".to_string(),
-        };
+        let harmonics = self
+            .harmonics
+            .as_ref()
+            .and_then(|h| serde_json::to_string(&HarmonicFigures::from(h)).ok())
+            .unwrap_or_else(|| "null".to_string());
         let window = match self.window_s {
             Some([a, b]) => format!("[{},{}]", jnum(a), jnum(b)),
             None => "null".to_string(),
@@ -1111,7 +1106,12 @@ mod tests {
         assert_eq!(s.late_steps, 0);
         assert!(s.to_string().contains("%I3 2.00"), "{s}");
         let j = s.to_json();
-        assert!(j.contains("\"pct_3\":"), "{j}");
+        let v: serde_json::Value = serde_json::from_str(&j).expect("JSON");
+        assert!(
+            (v["harmonics"]["i3_percent"].as_f64().unwrap() - 2.0).abs() < 1e-6,
+            "{j}"
+        );
+        assert_eq!(v["harmonics"]["percent"].as_array().map(Vec::len), Some(41));
         assert!(j.contains("\"name\":\"t\""), "{j}");
         assert!(j.contains("\"disconnect\":{\"t_s\":"), "{j}");
         assert_eq!(jstr("a\"b\\\n"), "\"a\\\"b\\\\\\u000a\"");

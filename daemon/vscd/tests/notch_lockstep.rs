@@ -85,7 +85,7 @@ fn notch_config_in_lockstep_gives_the_figures_of_vsc_sim() {
         dd.deviation_v,
         sd.deviation_v,
         h.pct(3),
-        sim.harmonics.i3,
+        sim.harmonics.i3_percent,
         h.fundamental_peak,
         sim.harmonics.i1_peak_a,
         dd.settling_s,
@@ -104,12 +104,12 @@ fn notch_config_in_lockstep_gives_the_figures_of_vsc_sim() {
     assert!(dc.extreme_v < 0.0 && dd.extreme_v > 0.0);
     assert!(dd.settling_s.is_some(), "settles after the disconnection");
     assert!(
-        (h.pct(3) - sim.harmonics.i3).abs() <= I3_TOL,
+        (h.pct(3) - sim.harmonics.i3_percent).abs() <= I3_TOL,
         "%I3: vscd {:.3}, vsc sim {:.3} (+- {I3_TOL})",
         h.pct(3),
-        sim.harmonics.i3
+        sim.harmonics.i3_percent
     );
-    assert!(h.pct(3) < 0.5 && sim.harmonics.i3 < 0.5);
+    assert!(h.pct(3) < 0.5 && sim.harmonics.i3_percent < 0.5);
     assert!(
         (h.fundamental_peak - sim.harmonics.i1_peak_a).abs() <= 0.02 * sim.harmonics.i1_peak_a,
         "I1: vscd {:.3} A, vsc sim {:.3} A",

@@ -198,7 +198,7 @@ pub fn row(
                 record_waveforms: false,
             },
         )?;
-        *out = r.harmonics.i3;
+        *out = r.harmonics.i3_percent;
     }
     let fixed = (scheme == Scheme::Notch).then(|| {
         let g = cfg.design.plant.grid_freq_hz;
@@ -214,12 +214,12 @@ pub fn row(
         settle_disconnect_s: d.settling_s,
         tripped: r.faults.clone(),
         i3579: [
-            r.harmonics.i3,
-            r.harmonics.i5,
-            r.harmonics.i7,
-            r.harmonics.i9,
+            r.harmonics.i3_percent,
+            r.harmonics.i5_percent,
+            r.harmonics.i7_percent,
+            r.harmonics.i9_percent,
         ],
-        thd: r.harmonics.thd,
+        thd: r.harmonics.thd_percent,
         pm_deg: pms,
         sag_vo_range_v: [lo, hi],
         sag_is_peak_a: is_peak,

@@ -30,5 +30,5 @@ pub mod min_co;
 pub mod runner;
 pub mod scenarios;
 
-pub use metrics::StepMetrics;
+pub use metrics::{HarmonicFigures, StepMetrics};
 pub use runner::{RunOptions, SimError, SimReport, Waveforms, run, run_with};

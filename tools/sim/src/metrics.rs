@@ -13,6 +13,7 @@
 //!   THD over orders 2..=40.
 
 use serde::Serialize;
+use vsc_control::spectrum::Spectrum;
 
 /// Trailing moving average over `window` samples (shorter at the start).
 ///
@@ -169,6 +170,45 @@ pub fn step_metrics(
         t.push(i, v);
     }
     t.finish(to, dt)
+}
+
+/// The harmonic figures of a line current, as every report gives them
+/// (the `vsc sim` report, the daemon's end-of-run summary, `vsc mon`,
+/// `vsc log`): one type, one set of JSON names.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct HarmonicFigures {
+    /// Grid cycles analysed.
+    pub cycles: usize,
+    /// Peak of the fundamental \[A\].
+    pub i1_peak_a: f64,
+    /// %I3.
+    pub i3_percent: f64,
+    /// %I5.
+    pub i5_percent: f64,
+    /// %I7.
+    pub i7_percent: f64,
+    /// %I9.
+    pub i9_percent: f64,
+    /// THD over orders 2..=40 \[%\].
+    pub thd_percent: f64,
+    /// %I_h of every order 0..=40 (index = order; 1 is 100), for a
+    /// compliance verdict with other options.
+    pub percent: Vec<f64>,
+}
+
+impl From<&Spectrum> for HarmonicFigures {
+    fn from(h: &Spectrum) -> Self {
+        Self {
+            cycles: h.cycles,
+            i1_peak_a: h.fundamental_peak,
+            i3_percent: h.pct(3),
+            i5_percent: h.pct(5),
+            i7_percent: h.pct(7),
+            i9_percent: h.pct(9),
+            thd_percent: h.thd_percent(),
+            percent: h.percent.to_vec(),
+        }
+    }
 }
 
 /// Mean of a slice (0 if empty).

@@ -201,7 +201,7 @@ pub fn simulate(cfg: &SimConfig) -> Result<Simulated, MinCoError> {
         .fold(f64::NAN, f64::max);
     Ok(Simulated {
         dv_v: dv,
-        i3_percent: r.harmonics.i3,
+        i3_percent: r.harmonics.i3_percent,
     })
 }
 

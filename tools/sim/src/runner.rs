@@ -31,7 +31,7 @@ use vsc_plant::{Event as PlantEvent, Load, Plant, PlantError, Schedule};
 use vsc_proto::DaemonState;
 
 use crate::deployed::Deployed;
-use crate::metrics::{self, StepMetrics};
+use crate::metrics::{self, HarmonicFigures, StepMetrics};
 use vsc_control::spectrum::{Spectrum, spectrum};
 
 /// Why a simulation could not run.
@@ -126,7 +126,7 @@ pub struct SimReport {
     /// Steady-state window used for the figures below \[s\].
     pub analysis_window_s: [f64; 2],
     /// Line-current harmonics in the window.
-    pub harmonics: HarmonicSummary,
+    pub harmonics: HarmonicFigures,
     /// The window's line current against IEC 61000-3-2 class A and IEEE
     /// 519 (default options: IEEE 519-2022, I_SC/I_L < 20).
     pub compliance: crate::compliance::Compliance,
@@ -148,40 +148,6 @@ pub struct SimReport {
     pub wall_s: f64,
     /// simulated / wall.
     pub realtime_factor: f64,
-}
-
-/// The harmonic figures of the report.
-#[derive(Clone, Debug, Serialize)]
-pub struct HarmonicSummary {
-    /// Peak fundamental line current \[A\].
-    pub i1_peak_a: f64,
-    /// %I3.
-    pub i3: f64,
-    /// %I5.
-    pub i5: f64,
-    /// %I7.
-    pub i7: f64,
-    /// %I9.
-    pub i9: f64,
-    /// THD (orders 2..=40) \[%\].
-    pub thd: f64,
-    /// %I_h of every order 0..=40 (index = order; 1 is 100), for a
-    /// compliance verdict with other options.
-    pub percent: Vec<f64>,
-}
-
-impl From<&Spectrum> for HarmonicSummary {
-    fn from(h: &Spectrum) -> Self {
-        Self {
-            i1_peak_a: h.fundamental_peak,
-            i3: h.pct(3),
-            i5: h.pct(5),
-            i7: h.pct(7),
-            i9: h.pct(9),
-            thd: h.thd_percent(),
-            percent: h.percent.to_vec(),
-        }
-    }
 }
 
 /// What [`run_with`] records besides the report.
@@ -416,7 +382,7 @@ pub fn run_with(cfg: &SimConfig, opts: &RunOptions) -> Result<(SimReport, Wavefo
         connect,
         disconnect,
         analysis_window_s: [i0 as f64 * dt, i1 as f64 * dt],
-        harmonics: HarmonicSummary::from(&h),
+        harmonics: HarmonicFigures::from(&h),
         compliance: crate::compliance::verdict_from_percent(
             &h.percent,
             h.fundamental_peak,

@@ -290,14 +290,15 @@ fn text(s: &LogSummary) -> String {
     if let Some(c) = &s.compliance {
         o.push_str(&crate::sim_cmd::format_compliance(c));
     }
-    match s.harmonics {
-        Some(h) => {
+    match &s.harmonics {
+        Some(lh) => {
+            let h = &lh.figures;
             let _ = writeln!(
                 o,
                 "line current, last {:.3} s of Running ({} cycles at {:.2} Hz, I1 {:.3} A peak): %I3 {:.3} %I5 {:.3} %I7 {:.3} %I9 {:.3} THD {:.3} %",
-                h.window_s,
+                lh.window_s,
                 h.cycles,
-                h.f_grid_hz,
+                lh.f_grid_hz,
                 h.i1_peak_a,
                 h.i3_percent,
                 h.i5_percent,
@@ -373,7 +374,7 @@ mod tests {
         assert!((d.at_s - 0.8243).abs() < 1e-9, "{d:?}");
         assert!((d.settling_s.unwrap() - 0.0138).abs() < 1e-9, "{d:?}");
         // i_s: fundamental 5.9 A with a 3 % third harmonic.
-        let h = s.harmonics.unwrap();
+        let h = s.harmonics.unwrap().figures;
         assert_eq!(h.cycles, 50);
         assert!((h.i3_percent - 3.0).abs() < 1e-6, "{h:?}");
         assert!(h.i5_percent < 1e-6 && h.i9_percent < 1e-6);
@@ -459,7 +460,8 @@ mod tests {
             p2.push(&tick(k));
         }
         assert_eq!(p2.ring_len(), (20_000, 20_000));
-        let (h, _) = p2.line_harmonics_and_compliance(0).expect("harmonics");
+        let (lh, _) = p2.line_harmonics_and_compliance(0).expect("harmonics");
+        let h = lh.figures;
         assert_eq!(h.cycles, 50);
         assert!((h.i1_peak_a - 1.0).abs() < 1e-9, "{h:?}");
     }

@@ -143,7 +143,7 @@ fn fig12_plot(path: &Path, name: &str, r: &SimReport, w: &Waveforms) -> Result<(
         .caption(
             format!(
                 "{name}: v_s / {v_scale:.0} and i_s at steady state (Fig. 12), %I3 = {:.2}",
-                r.harmonics.i3
+                r.harmonics.i3_percent
             ),
             ("sans-serif", 20),
         )

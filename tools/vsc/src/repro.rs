@@ -101,9 +101,9 @@ fn topologies(dir: &Path, md: &mut String) -> Result<Vec<TopologyRow>> {
                 d.deviation_v,
                 k.deviation_v,
                 d.settling_s.map_or("-".into(), |t| format!("{t:.3}")),
-                h.i3,
-                h.i5,
-                h.thd
+                h.i3_percent,
+                h.i5_percent,
+                h.thd_percent
             );
             rows.push(TopologyRow {
                 example: ex,
@@ -254,11 +254,11 @@ pub fn run(dir: &Path, json: bool, svg: Option<&Path>) -> Result<()> {
                 c.deviation_v,
                 d.settling_s.map_or("-".into(), |t| format!("{t:.3}")),
                 TABLE3[ex - 1][0],
-                h.i3,
-                h.i5,
-                h.i7,
-                h.i9,
-                h.thd,
+                h.i3_percent,
+                h.i5_percent,
+                h.i7_percent,
+                h.i9_percent,
+                h.thd_percent,
                 r.mean_ip_ref_a
             );
             rows.push(Row {
@@ -288,7 +288,15 @@ pub fn run(dir: &Path, json: bool, svg: Option<&Path>) -> Result<()> {
         let _ = writeln!(
             md,
             "| {ex} | {p:.0} | {q:.0} | {:.1} | {:.2} | {:.1} | {:.2} | {:.1} | {:.2} | {:.1} | {:.2} | {:.0} |",
-            paper.2, h.i3, paper.3, h.i5, paper.4, h.i7, paper.5, h.thd, r.grid_q_var
+            paper.2,
+            h.i3_percent,
+            paper.3,
+            h.i5_percent,
+            paper.4,
+            h.i7_percent,
+            paper.5,
+            h.thd_percent,
+            r.grid_q_var
         );
     }
     let topo = topologies(dir, &mut md)?;

@@ -133,7 +133,14 @@ pub fn format_report(r: &vsc_sim::SimReport) -> String {
     let _ = writeln!(
         s,
         "  line current in [{:.2}, {:.2}] s: I1 = {:.3} A peak, %I3 {:.2}, %I5 {:.2}, %I7 {:.2}, %I9 {:.2}, THD {:.2} %",
-        r.analysis_window_s[0], r.analysis_window_s[1], h.i1_peak_a, h.i3, h.i5, h.i7, h.i9, h.thd
+        r.analysis_window_s[0],
+        r.analysis_window_s[1],
+        h.i1_peak_a,
+        h.i3_percent,
+        h.i5_percent,
+        h.i7_percent,
+        h.i9_percent,
+        h.thd_percent
     );
     s.push_str(&format_compliance(&r.compliance));
     let _ = writeln!(

@@ -724,7 +724,7 @@ fn emulate_run(
     Ok(EmulateRun {
         dv_connect: dv("connect"),
         dv_disconnect: dv("disconnect"),
-        i3: v["harmonics"]["pct_3"].as_f64(),
+        i3: v["harmonics"]["i3_percent"].as_f64(),
         tripped: latched || faults || v["state_before_stop"].as_str() != Some("running"),
     })
 }

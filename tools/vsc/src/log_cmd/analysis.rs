@@ -24,7 +24,7 @@ use vsc_proto::DaemonState;
 use vsc_recorder::{RecoverReport, RunData};
 
 use vsc_control::spectrum::spectrum;
-use vsc_sim::metrics::MovingAverage;
+use vsc_sim::metrics::{HarmonicFigures, MovingAverage};
 use vsc_telemetry::harmonics::{Rates, grid_hz_of_mean_omega};
 
 /// Settling band: +-0.5 % of vo_ref (the one definition, vsc-control's).
@@ -92,28 +92,17 @@ pub struct DcBus {
 }
 
 /// Line-current harmonics over whole grid cycles.
-#[derive(Clone, Copy, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize)]
 pub struct LineHarmonics {
     /// Window start \[s from the first sample\].
     pub from_s: f64,
     /// Window length \[s\].
     pub window_s: f64,
-    /// Whole grid cycles in it.
-    pub cycles: usize,
     /// Grid frequency (PLL) \[Hz\].
     pub f_grid_hz: f64,
-    /// Fundamental peak \[A\].
-    pub i1_peak_a: f64,
-    /// %I3.
-    pub i3_percent: f64,
-    /// %I5.
-    pub i5_percent: f64,
-    /// %I7.
-    pub i7_percent: f64,
-    /// %I9.
-    pub i9_percent: f64,
-    /// THD over orders 2..=40 \[%\].
-    pub thd_percent: f64,
+    /// The figures (cycles, I1, %I3 .. %I9, THD, every order).
+    #[serde(flatten)]
+    pub figures: HarmonicFigures,
 }
 
 /// The summary `vsc log` prints.
@@ -417,14 +406,8 @@ impl SecondPass {
         let lh = LineHarmonics {
             from_s: from_ns.saturating_sub(t0_ns) as f64 * 1e-9,
             window_s: h.window_samples * dt,
-            cycles: h.cycles,
             f_grid_hz: f,
-            i1_peak_a: h.fundamental_peak,
-            i3_percent: h.pct(3),
-            i5_percent: h.pct(5),
-            i7_percent: h.pct(7),
-            i9_percent: h.pct(9),
-            thd_percent: h.thd_percent(),
+            figures: HarmonicFigures::from(&h),
         };
         Some((lh, compliance))
     }
@@ -549,7 +532,7 @@ pub fn summarise_passes(runs: &[RunData], p1: &FirstPass, p2: &SecondPass) -> Lo
         faults,
         v_o,
         dc_bus: p2.dc_bus(t0_ns),
-        harmonics: hc.as_ref().map(|(h, _)| *h),
+        harmonics: hc.as_ref().map(|(h, _)| h.clone()),
         compliance: hc.map(|(_, c)| c),
         recovered: None,
         time_base: first

@@ -24,6 +24,7 @@ use serde::Serialize;
 use vsc_control::spectrum::Spectrum;
 use vsc_payload::{DeadlineRecord, EventMsg, GapMsg, RunInfo, StateMsg, TickRecord};
 use vsc_proto::{DaemonState, Faults};
+use vsc_sim::HarmonicFigures;
 use vsc_sim::compliance::{Compliance, ComplianceOptions, verdict_from_percent};
 use vsc_telemetry::Incoming;
 use vsc_telemetry::harmonics::Window;
@@ -317,7 +318,7 @@ impl Rig {
             i3_percent: harmonics
                 .map(|h| h.pct(3))
                 .or_else(|| self.state_msg.as_ref().and_then(|m| m.i3_percent)),
-            harmonics: harmonics.map(HarmonicsSummary::from),
+            harmonics: harmonics.as_ref().map(HarmonicFigures::from),
             deadline: self.deadline,
             state_msgs: self.state_msgs,
             deadline_msgs: self.deadline_msgs,
@@ -473,7 +474,7 @@ pub struct RigSummary {
     /// %I3 of the line current.
     pub i3_percent: Option<f64>,
     /// Line-current harmonics (None without a whole cycle of current).
-    pub harmonics: Option<HarmonicsSummary>,
+    pub harmonics: Option<HarmonicFigures>,
     /// The newest deadline statistics.
     pub deadline: Option<DeadlineRecord>,
     /// State messages received.
@@ -526,39 +527,6 @@ impl GapsSummary {
     /// Records or messages declared lost, all reasons.
     pub fn total(&self) -> u64 {
         self.by_reason.values().sum()
-    }
-}
-
-/// A [`Spectrum`] with named orders, for the JSON summary.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct HarmonicsSummary {
-    /// Grid cycles analysed.
-    pub cycles: usize,
-    /// Fundamental peak \[A\].
-    pub fundamental_a: f64,
-    /// %I3.
-    pub i3_percent: f64,
-    /// %I5.
-    pub i5_percent: f64,
-    /// %I7.
-    pub i7_percent: f64,
-    /// %I9.
-    pub i9_percent: f64,
-    /// THD \[%\].
-    pub thd_percent: f64,
-}
-
-impl From<Spectrum> for HarmonicsSummary {
-    fn from(h: Spectrum) -> Self {
-        HarmonicsSummary {
-            cycles: h.cycles,
-            fundamental_a: h.fundamental_peak,
-            i3_percent: h.pct(3),
-            i5_percent: h.pct(5),
-            i7_percent: h.pct(7),
-            i9_percent: h.pct(9),
-            thd_percent: h.thd_percent(),
-        }
     }
 }
 
