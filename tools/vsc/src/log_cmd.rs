@@ -374,7 +374,7 @@ mod tests {
         assert!((d.at_s - 0.8243).abs() < 1e-9, "{d:?}");
         assert!((d.settling_s.unwrap() - 0.0138).abs() < 1e-9, "{d:?}");
         // i_s: fundamental 5.9 A with a 3 % third harmonic.
-        let h = s.harmonics.unwrap().figures;
+        let h = &s.harmonics.as_ref().unwrap().figures;
         assert_eq!(h.cycles, 50);
         assert!((h.i3_percent - 3.0).abs() < 1e-6, "{h:?}");
         assert!(h.i5_percent < 1e-6 && h.i9_percent < 1e-6);
