@@ -569,17 +569,11 @@ fn split_lockstep_run_holds_400_v() {
         assert_eq!(num(&j, &[key]), 0.0, "summary {key}");
     }
     assert_eq!(j["faults"], serde_json::json!([]), "faults seen");
+    // Both stages apply the load steps by their period count (`vsc-emu` and
+    // `vscd --emulate` in split): the two-process run over the CAN pair is
+    // the in-process one, tick for tick, the steps included.
     let in_process = in_process_reference(&s, rows.len() as f64 * dt);
-    match first_difference(&rows, &in_process, "the in-process split run") {
-        None => println!(
-            "determinism: all {} ticks identical to the in-process vscd --emulate --lockstep split run",
-            rows.len()
-        ),
-        Some(i) => println!(
-            "in-process vscd --emulate --lockstep (split) differs from tick {i}: {:?} vs {:?}",
-            rows[i], in_process[i]
-        ),
-    }
+    assert_same_run(&rows, &in_process);
     let (mean, lo, hi, n) = vo_after_startup(&rows, dt);
     println!("v_o from 0.5 s: mean {mean:.2} V over {n} ticks, range {lo:.2} .. {hi:.2} V");
     assert!(

@@ -9,7 +9,10 @@
 //! disconnection). Timing the events by the samples the stage has sent,
 //! rather than by wall time, makes a lockstep run deterministic and keeps a
 //! realtime run's events on the plant's time axis. When the run length is
-//! reached it raises the daemon's stop flag.
+//! reached it raises the daemon's stop flag. In the split topology (no
+//! Samples frames, a StageReport every divider samples) the events go in
+//! by the stage's period count instead, at the sample they act from in the
+//! full topology, as `vsc-emu` applies them in split.
 //!
 //! The emulator runs on its own thread (realtime clock by default,
 //! `--lockstep` for deterministic runs). In lockstep, wall-clock timeouts
@@ -51,16 +54,38 @@ use vsc_config::daemon::Timing;
 use vsc_emu::inject::{Injection, run_with_injections};
 use vsc_emu::{EmuClock, EmuConfig, EmuStats, Emulator};
 use vsc_plant::Load;
-use vsc_proto::MsgKind;
 use vsc_proto::{Bitrate, Stuffing};
+use vsc_proto::{EmuCommand, MsgKind};
 use vsc_stage::StageParams;
 
-pub use vsc_emu::sequence::{SeqEvent, Sequencer, StageSide, acting_sample, paper_sequence};
+pub use vsc_emu::sequence::{
+    SeqEvent, Sequencer, StageSide, acting_sample, acting_tick, paper_sequence,
+};
 
 use crate::config::Settings;
 use crate::hub::HubConfig;
 use crate::session::{self, Backlog, RunReport, SessionError, SessionOptions, Signals};
-use crate::summary::StepSchedule;
+use crate::summary::{StepEvent, StepSchedule};
+
+/// The load steps of the `[daemon]` sequence on the daemon's tick axis, as
+/// a stage that applies them by its own sample or period count does
+/// (`vsc-emu --sequence`, and `vscd --emulate` in split): from the tick of
+/// their [`acting_tick`], a tick per sample (full) or per report (split).
+pub fn stage_steps(settings: &Settings) -> Vec<StepEvent> {
+    let d = &settings.file.daemon;
+    let c = &settings.file.rig.controller;
+    let divider = match settings.file.rig.topology {
+        Topology::Full => 1,
+        Topology::Split => c.voltage_divider,
+    };
+    paper_sequence(d.load_ohm, d.connect_s, d.disconnect_s)
+        .iter()
+        .map(|e| StepEvent {
+            seq: acting_tick(e.t_s, 1.0 / c.f_sample_hz, divider),
+            connect: e.command.load_connect,
+        })
+        .collect()
+}
 
 /// Frames each direction of the in-process bus queues.
 const LOOPBACK_CAPACITY: usize = 1024;
@@ -184,6 +209,7 @@ pub fn run_with_hub(
     signals: Signals,
     tune: impl FnOnce(&mut HubConfig),
 ) -> Result<EmulateReport, SessionError> {
+    let known_steps = stage_steps(settings);
     let mut settings = settings.clone();
     let f = &mut settings.file;
     let period_ns = (1e9 / f.rig.controller.f_sample_hz).round() as u64;
@@ -203,16 +229,29 @@ pub fn run_with_hub(
     }
     // The sequencer's time axis is the daemon's tick input: a Samples frame
     // per sampling period (full), a StageReport per outer period (split).
+    // In split the load steps go in by the stage's period count instead,
+    // at the sample the full topology's would act from (as `vsc-emu` does
+    // in split): a report exchange is up to divider - 1 samples away from
+    // it. The sequencer then only ends the run.
     let split = f.rig.topology == Topology::Split;
     let divider = f.rig.controller.voltage_divider;
+    let dt_sample = 1.0 / f.rig.controller.f_sample_hz;
     let dt = if split {
-        f64::from(divider) / f.rig.controller.f_sample_hz
+        f64::from(divider) * dt_sample
     } else {
-        1.0 / f.rig.controller.f_sample_hz
+        dt_sample
     };
     let duration = f.daemon.emulate_duration_s();
     let events = paper_sequence(f.daemon.load_ohm, f.daemon.connect_s, f.daemon.disconnect_s);
     let connects: Vec<bool> = events.iter().map(|e| e.command.load_connect).collect();
+    let commands: Vec<(u64, EmuCommand)> = if split {
+        events
+            .iter()
+            .map(|e| (acting_sample(e.t_s, dt_sample), e.command))
+            .collect()
+    } else {
+        Vec::new()
+    };
     let stop = Arc::new(AtomicBool::new(false));
     // Lockstep: the sequencer's end reaches the daemon through [`Gated`].
     let end = if opts.lockstep {
@@ -220,8 +259,17 @@ pub fn run_with_hub(
     } else {
         Arc::clone(&stop)
     };
-    let seq = Sequencer::new(events, dt, duration, Arc::clone(&end));
-    let applied = seq.applied();
+    let seq = Sequencer::new(
+        if split { Vec::new() } else { events },
+        dt,
+        duration,
+        Arc::clone(&end),
+    );
+    let steps = if split {
+        StepSchedule::fixed(&known_steps)
+    } else {
+        StepSchedule::live(seq.applied(), connects)
+    };
 
     let (daemon_end, stage_end) = match settings.bitrate {
         Bitrate::Virtual => LoopbackBus::pair(LOOPBACK_CAPACITY),
@@ -301,7 +349,7 @@ pub fn run_with_hub(
                 &emu_stop2,
                 u64::MAX,
                 &injections,
-                &[],
+                &commands,
                 |inj, sample| {
                     session::say(format_args!(
                         "vscd: [emulated stage, sample {sample}] injected {}:{}",
@@ -317,7 +365,7 @@ pub fn run_with_hub(
         status: opts.status,
         timeout_ns: timeout_override,
         duration_s: None,
-        steps: StepSchedule::live(applied, connects),
+        steps,
         keep_records: opts.keep_records,
         record_csv: opts.record_csv.clone(),
         backlog,

@@ -101,20 +101,6 @@ struct Cli {
     force_bus_budget: bool,
 }
 
-/// The load steps of the `[daemon]` sequence on the stage's sample axis, as
-/// `vsc_emu::sequence` applies them.
-fn stage_steps(settings: &config::Settings) -> Vec<vscd::summary::StepEvent> {
-    let d = &settings.file.daemon;
-    let dt = 1.0 / settings.file.rig.controller.f_sample_hz;
-    emulate::paper_sequence(d.load_ohm, d.connect_s, d.disconnect_s)
-        .iter()
-        .map(|e| vscd::summary::StepEvent {
-            seq: emulate::acting_sample(e.t_s, dt),
-            connect: e.command.load_connect,
-        })
-        .collect()
-}
-
 /// Writes an output file opened at the start; false (and the error said)
 /// when it failed.
 fn write_out(out: Option<OutputFile>, text: impl FnOnce() -> String) -> bool {
@@ -363,7 +349,7 @@ fn main() -> ExitCode {
             .clone()
             .unwrap_or_else(|| settings.file.bus.interface.clone());
         let steps = if cli.stage_sequence {
-            vscd::summary::StepSchedule::fixed(&stage_steps(&settings))
+            vscd::summary::StepSchedule::fixed(&emulate::stage_steps(&settings))
         } else {
             vscd::summary::StepSchedule::none()
         };

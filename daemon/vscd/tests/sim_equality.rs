@@ -19,7 +19,7 @@
 //! daemon ran (only the time stamps and timings, which a simulation does
 //! not have, are left out). Both topologies: full (every loop in the tick,
 //! 20 kHz) and split (the stage firmware's inner loops, the tick on its
-//! reports at 4 kHz).
+//! reports at 4 kHz), from the first tick to the last.
 
 use vsc_config::Topology;
 use vsc_proto::{DaemonState, TickRecord};
@@ -179,22 +179,20 @@ fn full_topology_vsc_sim_and_vscd_lockstep_agree_tick_for_tick() {
 
 #[test]
 fn split_topology_vsc_sim_and_vscd_lockstep_agree_report_for_report() {
-    // The DC-bus loop at 4 kHz on the stage's reports (0.9 s: 3600). The
-    // emulated stage takes its EmuCommands over the bus when it exchanges
-    // a report, so in split `vscd --emulate` places a load step on the
-    // report clock: it acts from the sample after the exchange of the
-    // report before `acting_sample` (1200 at 0.3 s), up to divider - 1
-    // samples (here 4, 0.2 ms) before the scenario's time, where the
-    // simulation puts it. Tick for tick up to there (the start-up, Run and
-    // the no-load steady state); the load steps' figures within 2 %.
+    // The DC-bus loop at 4 kHz on the stage's reports (0.9 s: 3600), the
+    // stage firmware's inner loops at 20 kHz. The emulated stage applies
+    // the load steps by its period count, at the sample the scenario puts
+    // them (6000 and 12 000, between reports 1200 and 2400), so every
+    // report is the same, the steps and the recovery included. The
+    // daemon's summary measures on its reports (4 kHz) and the simulation
+    // on the plant's samples (20 kHz): the figures within 1 %.
     let text = vscd::config::in_topology(CONFIG, Topology::Split, 5);
-    let first = emulate::acting_sample(0.3, 5.0 / 20_000.0);
-    assert_eq!(first, 1200);
-    let (compared, _, dv) = same_run(&text, 1_190, first);
-    assert_eq!(compared as u64, first);
+    assert_eq!(emulate::acting_tick(0.3, 1.0 / 20_000.0, 5), 1200);
+    let (compared, _, dv) = same_run(&text, 3_590, u64::MAX);
+    assert!(compared >= 3_590, "{compared}");
     for (d, s) in dv[0].iter().zip(&dv[1]) {
         assert!(
-            (d - s).abs() < 0.02 * s,
+            (d - s).abs() < 0.01 * s,
             "dV vscd {d:.3} V, vsc sim {s:.3} V"
         );
     }

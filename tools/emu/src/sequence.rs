@@ -73,6 +73,15 @@ pub fn acting_sample(t_s: f64, dt_s: f64) -> u64 {
     n
 }
 
+/// The tick from which an event at `t_s` acts when the stage applies it at
+/// its [`acting_sample`] (sampling period `dt_s`) and the daemon ticks on
+/// every `divider`-th sample (the split topology's StageReports, sent on
+/// samples 0, divider, 2 divider, ...): the first report at or after that
+/// sample. `divider` 1 is the full topology (a tick per sample).
+pub fn acting_tick(t_s: f64, dt_s: f64, divider: u32) -> u64 {
+    acting_sample(t_s, dt_s).div_ceil(u64::from(divider.max(1)))
+}
+
 /// Plays timed `EmuCommand`s into the stage's receive stream.
 #[derive(Debug)]
 pub struct Sequencer {
@@ -185,6 +194,16 @@ impl<B: Bus> Bus for StageSide<B> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn acting_tick_is_the_first_report_at_or_after_the_acting_sample() {
+        // 0.3 s at 20 kHz: sample 6000, report 1200 of a divider of 5; a
+        // sample between two reports goes to the next one.
+        assert_eq!(acting_tick(0.3, 50e-6, 5), 1200);
+        assert_eq!(acting_tick(0.3, 50e-6, 1), 6000);
+        assert_eq!(acting_sample(0.30005, 50e-6), 6001);
+        assert_eq!(acting_tick(0.30005, 50e-6, 5), 1201);
+    }
 
     #[test]
     fn acting_sample_is_the_first_sample_at_or_after_the_event() {
