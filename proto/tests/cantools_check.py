@@ -189,6 +189,9 @@ def parse_candump(path: str):
     a Duty printed before the Samples it answers). The receive timestamps
     are taken on the send path, before any socket sees the frame, so their
     order is the causal one; a stable sort keeps equal stamps in log order.
+    On a controller pair (SJA1000) the capturing interface's own frames are
+    stamped when their transmission completes, which can be after the
+    other side's answer to them has been received: see `REORDER_S`.
     """
     frames = []
     with open(path, encoding="ascii") as f:
@@ -203,7 +206,17 @@ def parse_candump(path: str):
                 fail(f"{path}:{n}: not a classic CAN frame: {parts[2]!r}")
             frames.append((float(parts[0][1:-1]), n, int(ident, 16), bytes.fromhex(hexdata)))
     frames.sort(key=lambda f: f[0])
-    return [f[1:] for f in frames]
+    return frames
+
+
+#: Longest inversion of cause and effect a capture may show [s]: an answer
+#: stamped after the next request it made possible, that request being the
+#: capturing controller's own frame, stamped at its transmit-complete
+#: interrupt (seen on the emulated SJA1000 pair of a loaded host: a
+#: Reference stamped 5 us after the StageReport the stage sent once it had
+#: the Reference; the stage itself counted no stale Reference). Such an
+#: answer is accepted for the request before, counted and printed.
+REORDER_S = 100e-6
 
 
 def check_candump(args) -> None:
@@ -224,9 +237,13 @@ def check_candump(args) -> None:
     echoes = {duty: (samples, "sample_counter", "pwm_enable"),
               reference: (report, "report_counter", "enable")}
     unanswered = {samples: False, report: False}
+    # The request before the newest: its counter, whether it was still
+    # unanswered when the newest came, and the newest one's time.
+    before: dict[int, tuple[int, bool, float]] = {}
+    reordered: Tally[str] = Tally()
     answers: Tally[str] = Tally()
     holds: Tally[str] = Tally()
-    for n, ident, data in parse_candump(args.log):
+    for t, n, ident, data in parse_candump(args.log):
         where = f"{args.log}:{n}"
         if ident not in e2e:
             fail(f"{where}: id {ident:#x} is not in the DBC")
@@ -249,15 +266,26 @@ def check_candump(args) -> None:
         if prev is not None and (c - prev) % COUNTER_MODULO != 1:
             fail(f"{where}: {msg.name} counter {prev} -> {c}: "
                  f"{(c - prev) % COUNTER_MODULO - 1} frames lost or repeated")
-        last_counter[ident] = c
         if ident in unanswered:
+            if prev is not None:
+                before[ident] = (prev, unanswered[ident], t)
             unanswered[ident] = True
+        last_counter[ident] = c
         if ident in echoes:
             src, field, enable = echoes[ident]
             if src not in last_counter:
                 fail(f"{where}: {msg.name} before any {db.get_message_by_frame_id(src).name}")
-            if int(values[field]) != last_counter[src]:
-                fail(f"{where}: {msg.name}.{field} = {int(values[field])}, "
+            echoed = int(values[field])
+            if echoed != last_counter[src]:
+                prev_c, prev_open, newest_t = before.get(src, (None, False, 0.0))
+                if echoed == prev_c and prev_open and t - newest_t <= REORDER_S:
+                    # Stamped after the request it made possible.
+                    before[src] = (prev_c, False, newest_t)
+                    reordered[msg.name] += 1
+                    answers[msg.name] += 1
+                    counts[msg.name] += 1
+                    continue
+                fail(f"{where}: {msg.name}.{field} = {echoed}, "
                      f"the last {db.get_message_by_frame_id(src).name} had counter {last_counter[src]}")
             if unanswered[src]:
                 unanswered[src] = False
@@ -292,7 +320,8 @@ def check_candump(args) -> None:
     summary = ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
     print(f"cantools {cantools.__version__} (strict), {args.topology} topology: {total} frames decode, "
           f"every CRC and alive counter checks ({summary}; {answers[fast[1]]} {fast[1]} answer "
-          f"one {fast[0]} each, {holds[fast[1]]} more are the PWM-off hold); "
+          f"one {fast[0]} each, {holds[fast[1]]} more are the PWM-off hold, "
+          f"{reordered[fast[1]]} stamped after the next {fast[0]}); "
           f"{len(bad_seen)} injected frame rejected for its CRC")
 
 

@@ -785,7 +785,9 @@ fn run_candump_check(name: &str, lines: &[String]) -> (bool, String) {
 
 /// The candump checker the vcan run uses (`cargo xtask vcan`, on the
 /// rig runs' logs) passes a clean exchange and catches a lost frame, a
-/// corrupted one and a Duty answering the wrong sample.
+/// corrupted one and a Duty answering the wrong sample; a Duty stamped just
+/// after the Samples it made possible (a capture's reordering) is accepted
+/// and said.
 #[test]
 fn cantools_candump_check_catches_loss_corruption_and_stale_answers() {
     let good = synthetic_candump(1500);
@@ -848,6 +850,38 @@ fn cantools_candump_check_catches_loss_corruption_and_stale_answers() {
     let (ok, text) = run_candump_check("candump-stale", &stale);
     assert!(
         !ok && text.contains("the last Samples had counter"),
+        "{text}"
+    );
+
+    // A Duty stamped 5 us after the next Samples (a controller pair stamps
+    // its own frames at transmit-complete): accepted for the Samples
+    // before, and said (the stale answer above, echoing a Samples that had
+    // its answer, still fails).
+    let shifted = |by_s: f64| -> Vec<String> {
+        let mut v = good.clone();
+        let i = v
+            .iter()
+            .enumerate()
+            .skip(700)
+            .find(|(_, l)| l.contains(" 101#"))
+            .map(|(i, _)| i)
+            .expect("a Duty line");
+        let next_samples = v[i..]
+            .iter()
+            .find(|l| l.contains(" 100#"))
+            .expect("a Samples after it");
+        let t: f64 = next_samples[1..next_samples.find(')').expect("(t)")]
+            .parse()
+            .expect("time");
+        let (_, rest) = v[i].split_once(' ').expect("(t) rest");
+        v[i] = format!("({:.6}) {rest}", t + by_s);
+        v
+    };
+    let (ok, text) = run_candump_check("candump-reordered", &shifted(5e-6));
+    assert!(ok, "{text}");
+    assert!(
+        text.contains("1500 Duty answer one Samples each")
+            && text.contains("1 stamped after the next Samples"),
         "{text}"
     );
 }

@@ -1,13 +1,19 @@
 //! Benchmarks of the control core: one full control tick (PLL + current
-//! loop + DC-bus loop at its rate) and a 200-point design sweep.
+//! loop + DC-bus loop at its rate), a 200-point design sweep, and the
+//! redesign a remote set of Vo_ref makes (`DesignReport::retuned`: the
+//! design, its feasibility check with the sampled-loop simulation against
+//! the trips, and its report), which the params queryable answers with.
 //!
-//! Targets (README): tick <= 200 ns; 200-point sweep < 1 s.
+//! Targets (README): tick <= 200 ns; 200-point sweep < 1 s; a redesign
+//! well inside a queryable's answer (tens of ms).
 
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use vsc_control::controller::{CurrentLoopParams, PllParams};
 use vsc_control::design::{self, Bandwidth, DcBusPlant, DesignSpec, Margin, Scheme};
+use vsc_control::feasibility::{self, LoopContext};
+use vsc_control::report::DesignReport;
 use vsc_control::{Controller, ControllerParams, Samples, analysis};
 
 fn plant() -> DcBusPlant {
@@ -114,9 +120,35 @@ fn sweep(c: &mut Criterion) {
     });
 }
 
+fn retune(c: &mut Criterion) {
+    // Example 2's design in the daemon's default loop context (20 kHz, a
+    // DC-bus tick every 5th sample, full topology, the 960 W full load).
+    let d = params().dc_bus;
+    let ctx = LoopContext {
+        ts_s: 5.0 / 20_000.0,
+        delay_periods: 0,
+        ip_limit_a: 12.0,
+        current_bandwidth_hz: 1000.0,
+        load_ohm: 166.67,
+        vo_max_v: 480.0,
+        vo_min_v: 260.215,
+    };
+    let report = feasibility::check(&d, &ctx)
+        .map(|f| DesignReport::new(d, f).expect("analysable"))
+        .expect("example 2 is feasible");
+    let mut v = 380.0;
+    c.bench_function("retune_vo_ref_with_trip_check", |b| {
+        b.iter(|| {
+            v = if v >= 440.0 { 380.0 } else { v + 1.0 };
+            black_box(report.retuned(&report.retune_at(black_box(v)), &ctx))
+                .expect("a feasible setpoint")
+        })
+    });
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(30);
-    targets = tick, sweep
+    targets = tick, sweep, retune
 }
 criterion_main!(benches);

@@ -370,19 +370,26 @@ mod tests {
         assert!(e.contains("does not settle") && e.contains("0.8 s"), "{e}");
     }
 
-    /// The check is cheap enough for the queryable: measured per request.
+    /// Setpoints across the default bounds are each a feasible redesign
+    /// (its cost is measured in `cargo bench -p vsc-control --bench tick`,
+    /// `retune_vo_ref_with_trip_check`).
     #[test]
-    fn a_redesign_with_its_check_takes_milliseconds() {
+    fn every_setpoint_in_the_default_bounds_redesigns() {
         let c = core(true);
-        let n = 50;
-        let t0 = std::time::Instant::now();
-        for k in 0..n {
-            let req = format!(r#"{{"vo_ref_v": {}}}"#, 380 + k);
-            c.prepare(req.as_bytes()).expect("accepted");
+        for v in (360..=440).step_by(5) {
+            let req = format!(r#"{{"vo_ref_v": {v}}}"#);
+            let (next, update) = c.prepare(req.as_bytes()).expect("accepted");
+            if v == 400 {
+                assert!(
+                    update.design.is_none(),
+                    "the setpoint in force: no redesign"
+                );
+                continue;
+            }
+            let d = update.design.expect("a new Vo_ref redesigns");
+            assert_eq!(d.plant.vo_ref, f64::from(v));
+            assert!((next.report().i3_percent() - 2.0).abs() < 1e-6, "{v} V");
         }
-        let per = t0.elapsed() / n;
-        eprintln!("redesign + feasibility check: {per:?} per request");
-        assert!(per < std::time::Duration::from_millis(20), "{per:?}");
     }
 
     #[test]
