@@ -104,7 +104,13 @@ fn table2_design_examples_at_960_w() {
     let paper_dev = [43.2, 23.1, 23.1, 37.4];
     let paper_i3 = [2.0, 2.0, 3.76, 2.0];
     for (k, (scheme, f_n, co, dev, dev_tol, i3, i3_tol)) in rows.into_iter().enumerate() {
-        let row = at_hz(scheme, f_n, co).table2_row(960.0).unwrap();
+        // As `DesignReport::table2` makes the row of the design in force.
+        let d = at_hz(scheme, f_n, co);
+        let row = design::Table2Row::of(
+            &d,
+            analysis::max_deviation(&d, vsc_control::report::TABLE2_STEP_W),
+            analysis::i3_percent(&d).unwrap(),
+        );
         within(
             &format!("ex{} deviation", k + 1),
             row.delta_vo_max,

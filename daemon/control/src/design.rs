@@ -10,7 +10,7 @@
 //! a returned design is stable on its nominal plant. No allocation except the
 //! range text of [`DesignError::Unreachable`] on the error path; no I/O.
 
-use crate::analysis::{self, AnalysisError, Complex, PowerStep};
+use crate::analysis::{self, Complex};
 use thiserror::Error;
 
 pub use crate::dc_bus::{DcBusDesign, DcBusPlant, Scheme};
@@ -468,26 +468,6 @@ impl DcBusDesign {
     pub fn shape(&self) -> LoopShape {
         self.loop_shape()
             .expect("the notch scheme has no normalised loop shape")
-    }
-
-    /// The Table 2 figures of this design for a power step \[W\] (960 W in
-    /// the paper).
-    pub fn table2_row(&self, power_step_w: f64) -> Result<Table2Row, AnalysisError> {
-        let delta_vo_max = if self.scheme == Scheme::Notch {
-            crate::notch_design::NotchStep::new(self, power_step_w, 2.0)?
-                .max_deviation()
-                .0
-        } else {
-            PowerStep::new(self, power_step_w)?
-                .max_deviation()
-                .value_v
-                .abs()
-        };
-        Ok(Table2Row::of(
-            self,
-            delta_vo_max,
-            analysis::i3_percent(self)?,
-        ))
     }
 }
 
