@@ -716,11 +716,8 @@ impl fmt::Display for Summary {
         match (&self.harmonics, self.window_s, self.vo_mean_v) {
             (Some(h), Some([a, b]), Some(vo)) => writeln!(
                 f,
-                "  steady state {a:.3}-{b:.3} s: %I3 {:.2}  %I5 {:.2}  %I7 {:.2}  THD {:.2} %  I1 {:.2} A peak  mean v_o {vo:.2} V",
-                h.pct(3),
-                h.pct(5),
-                h.pct(7),
-                h.thd_percent(),
+                "  steady state {a:.3}-{b:.3} s: {}  I1 {:.2} A peak  mean v_o {vo:.2} V",
+                HarmonicFigures::from(h).orders_text(2),
                 h.fundamental_peak
             )?,
             (None, Some([a, b]), Some(vo)) => writeln!(

@@ -196,6 +196,22 @@ pub struct HarmonicFigures {
     pub percent: Vec<f64>,
 }
 
+impl HarmonicFigures {
+    /// `%I3 a  %I5 b  %I7 c  %I9 d  THD e %` to `decimals` places: how every
+    /// report prints them.
+    pub fn orders_text(&self, decimals: usize) -> String {
+        format!(
+            "%I3 {:.d$}  %I5 {:.d$}  %I7 {:.d$}  %I9 {:.d$}  THD {:.d$} %",
+            self.i3_percent,
+            self.i5_percent,
+            self.i7_percent,
+            self.i9_percent,
+            self.thd_percent,
+            d = decimals
+        )
+    }
+}
+
 impl From<&Spectrum> for HarmonicFigures {
     fn from(h: &Spectrum) -> Self {
         Self {

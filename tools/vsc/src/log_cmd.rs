@@ -295,16 +295,12 @@ fn text(s: &LogSummary) -> String {
             let h = &lh.figures;
             let _ = writeln!(
                 o,
-                "line current, last {:.3} s of Running ({} cycles at {:.2} Hz, I1 {:.3} A peak): %I3 {:.3} %I5 {:.3} %I7 {:.3} %I9 {:.3} THD {:.3} %",
+                "line current, last {:.3} s of Running ({} cycles at {:.2} Hz, I1 {:.3} A peak): {}",
                 lh.window_s,
                 h.cycles,
                 lh.f_grid_hz,
                 h.i1_peak_a,
-                h.i3_percent,
-                h.i5_percent,
-                h.i7_percent,
-                h.i9_percent,
-                h.thd_percent
+                h.orders_text(3)
             );
         }
         None if s.topology.as_deref() == Some("split") => {

@@ -132,15 +132,11 @@ pub fn format_report(r: &vsc_sim::SimReport) -> String {
     let h = &r.harmonics;
     let _ = writeln!(
         s,
-        "  line current in [{:.2}, {:.2}] s: I1 = {:.3} A peak, %I3 {:.2}, %I5 {:.2}, %I7 {:.2}, %I9 {:.2}, THD {:.2} %",
+        "  line current in [{:.2}, {:.2}] s: I1 = {:.3} A peak, {}",
         r.analysis_window_s[0],
         r.analysis_window_s[1],
         h.i1_peak_a,
-        h.i3_percent,
-        h.i5_percent,
-        h.i7_percent,
-        h.i9_percent,
-        h.thd_percent
+        h.orders_text(2)
     );
     s.push_str(&format_compliance(&r.compliance));
     let _ = writeln!(
