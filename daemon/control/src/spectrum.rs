@@ -22,6 +22,8 @@
 //! samples per cycle the cycles are summed sample by sample first (the
 //! harmonics repeat every cycle), so the orders cost one cycle's DFT each.
 
+use crate::analysis::Complex;
+
 /// Highest order reported (IEC 61000-3-2 limits orders up to the 40th).
 pub const MAX_ORDER: usize = 40;
 
@@ -119,40 +121,35 @@ pub fn spectrum(x: &[f64], samples_per_cycle: f64) -> Option<Spectrum> {
     };
 
     // c_h = (2 / len) sum_k wgt_k x_k e^{-j h w1 k} (+ the fractional step).
-    let coeff = |h: usize| -> (f64, f64) {
+    let coeff = |h: usize| -> Complex {
         let w = w1 * h as f64;
-        let (s, c) = w.sin_cos();
-        let (mut re, mut im) = (0.0, 0.0);
-        let mut z = (1.0, 0.0);
+        let step = Complex::from_polar(1.0, -w);
+        let mut acc = Complex::new(0.0, 0.0);
+        let mut z = Complex::new(1.0, 0.0);
         let last = if frac > 0.0 { whole } else { whole - 1 };
         for (k, &xk) in x.iter().enumerate().take(last + 1) {
             if k % REANCHOR == 0 {
-                let (s, c) = (w * k as f64).sin_cos();
-                z = (c, -s);
+                z = Complex::from_polar(1.0, -w * k as f64);
             }
             let wgt = if frac > 0.0 && (k == 0 || k == whole) {
                 0.5
             } else {
                 1.0
             };
-            re += wgt * xk * z.0;
-            im += wgt * xk * z.1;
+            acc += z * (wgt * xk);
             if k == whole && frac > 0.0 {
                 // Linear interpolation of g = x e^{-j w u} over
                 // [whole, whole + frac].
-                let zn = (z.0 * c + z.1 * s, z.1 * c - z.0 * s);
-                let g0 = (xk * z.0, xk * z.1);
-                let g1 = (x[k + 1] * zn.0, x[k + 1] * zn.1);
-                re += frac * g0.0 + 0.5 * frac * frac * (g1.0 - g0.0);
-                im += frac * g0.1 + 0.5 * frac * frac * (g1.1 - g0.1);
+                let (g0, g1) = (z * xk, z * step * x[k + 1]);
+                acc += g0 * frac + (g1 - g0) * (0.5 * frac * frac);
             }
-            z = (z.0 * c + z.1 * s, z.1 * c - z.0 * s);
+            z *= step;
         }
-        (2.0 / len * re, 2.0 / len * im)
+        acc * (2.0 / len)
     };
 
     let f1 = coeff(1);
-    let a1 = f1.0.hypot(f1.1);
+    let a1 = f1.norm();
     let mut percent = [0.0; MAX_ORDER + 1];
     if a1 > 0.0 {
         // Orders at or above the Nyquist frequency are not in the samples.
@@ -161,8 +158,7 @@ pub fn spectrum(x: &[f64], samples_per_cycle: f64) -> Option<Spectrum> {
             *p = if h == 1 {
                 100.0
             } else {
-                let c = coeff(h);
-                100.0 * c.0.hypot(c.1) / a1
+                100.0 * coeff(h).norm() / a1
             };
         }
     }
@@ -171,7 +167,7 @@ pub fn spectrum(x: &[f64], samples_per_cycle: f64) -> Option<Spectrum> {
         start,
         window_samples: len,
         fundamental_peak: a1,
-        fundamental_phase: f1.1.atan2(f1.0),
+        fundamental_phase: f1.arg(),
         percent,
     })
 }

@@ -54,12 +54,12 @@ use vsc_config::daemon::Timing;
 use vsc_emu::inject::{Injection, run_with_injections};
 use vsc_emu::{EmuClock, EmuConfig, EmuStats, Emulator};
 use vsc_plant::Load;
+use vsc_proto::MsgKind;
 use vsc_proto::{Bitrate, Stuffing};
-use vsc_proto::{EmuCommand, MsgKind};
 use vsc_stage::StageParams;
 
 pub use vsc_emu::sequence::{
-    SeqEvent, Sequencer, StageSide, acting_sample, acting_tick, paper_sequence,
+    SeqEvent, Sequencer, StageSide, acting_sample, acting_tick, by_period, paper_sequence,
 };
 
 use crate::config::Settings;
@@ -244,11 +244,8 @@ pub fn run_with_hub(
     let duration = f.daemon.emulate_duration_s();
     let events = paper_sequence(f.daemon.load_ohm, f.daemon.connect_s, f.daemon.disconnect_s);
     let connects: Vec<bool> = events.iter().map(|e| e.command.load_connect).collect();
-    let commands: Vec<(u64, EmuCommand)> = if split {
-        events
-            .iter()
-            .map(|e| (acting_sample(e.t_s, dt_sample), e.command))
-            .collect()
+    let commands = if split {
+        by_period(&events, dt_sample)
     } else {
         Vec::new()
     };

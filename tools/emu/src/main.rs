@@ -38,10 +38,10 @@ use anyhow::{Context, Result};
 use clap::{Parser, ValueEnum};
 use vsc_bus::{SocketCanBus, SocketCanOptions};
 use vsc_emu::inject::{Injection, run_with_injections};
-use vsc_emu::sequence::{Sequencer, StageSide, acting_sample, paper_sequence};
+use vsc_emu::sequence::{Sequencer, StageSide, by_period, paper_sequence};
 use vsc_emu::{EmuClock, EmuConfig, Emulator, StageParams, Topology};
 use vsc_plant::{Load, PlantParams};
-use vsc_proto::{CanBase, EmuCommand, MsgKind};
+use vsc_proto::{CanBase, MsgKind};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum ClockArg {
@@ -250,11 +250,7 @@ fn main() -> Result<()> {
         // No Samples to count: the commands go in by the period count, at
         // the samples the full topology's StageSide would apply them.
         let dt = plant.sampling_period_s();
-        let commands: Vec<(u64, EmuCommand)> =
-            paper_sequence(d.load_ohm, d.connect_s, d.disconnect_s)
-                .iter()
-                .map(|e| (acting_sample(e.t_s, dt), e.command))
-                .collect();
+        let commands = by_period(&paper_sequence(d.load_ohm, d.connect_s, d.disconnect_s), dt);
         run_with_injections(
             &mut emu,
             &mut bus,

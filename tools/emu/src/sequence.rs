@@ -82,6 +82,17 @@ pub fn acting_tick(t_s: f64, dt_s: f64, divider: u32) -> u64 {
     acting_sample(t_s, dt_s).div_ceil(u64::from(divider.max(1)))
 }
 
+/// `events` as (acting sample, command) at sampling period `dt_s`: what a
+/// stage that counts its own periods applies (`inject::run_with_injections`'s
+/// commands), used in split, where no Samples frame gives a [`StageSide`]
+/// its time axis.
+pub fn by_period(events: &[SeqEvent], dt_s: f64) -> Vec<(u64, EmuCommand)> {
+    events
+        .iter()
+        .map(|e| (acting_sample(e.t_s, dt_s), e.command))
+        .collect()
+}
+
 /// Plays timed `EmuCommand`s into the stage's receive stream.
 #[derive(Debug)]
 pub struct Sequencer {
